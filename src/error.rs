@@ -1,0 +1,49 @@
+//! The library's error type: one variant per kind of failure a caller can act on.
+//!
+//! The library never knows which file a buffer came from unless it opened it itself; the
+//! binary adds that context (`can't read frame.exr: …`) at the call site.
+
+use std::io;
+
+/// Everything the library can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A parameter is out of its allowed range (a usage error: exit code 2 in the CLI).
+    #[error("{0}")]
+    InvalidParameter(String),
+
+    /// The file's bytes are not a valid image of the format it claims to be.
+    #[error("{0}")]
+    Decode(String),
+
+    /// The image is valid but uses something awam does not handle (deep EXR, U32 colour, …).
+    #[error("unsupported: {0}")]
+    Unsupported(String),
+
+    /// The header declares more pixels than the configured limit; nothing was decoded.
+    #[error("{width}x{height} is {pixels} pixels, more than the limit of {limit} (raise it with --max-pixels)")]
+    TooLarge {
+        width: usize,
+        height: usize,
+        pixels: u64,
+        limit: u64,
+    },
+
+    /// Reading or writing failed at the operating-system level.
+    #[error(transparent)]
+    Io(#[from] io::Error),
+
+    /// The work was cancelled (Ctrl-C) before it finished.
+    #[error("interrupted")]
+    Interrupted,
+}
+
+/// Shorthand used throughout the library.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// True for errors caused by how awam was called rather than by a file.
+    pub fn is_usage(&self) -> bool {
+        matches!(self, Error::InvalidParameter(_))
+    }
+}

@@ -1,0 +1,174 @@
+//! Validated parameters of the AWAM-MC model (ALGORITHM.md section 1) and their presets.
+//!
+//! The CLI converts its flags into [`Params`] once; everything below the CLI takes this
+//! plain struct. [`Params::validate`] is the single place that knows the allowed ranges.
+
+use crate::error::{Error, Result};
+
+/// Largest window (and maximum window) accepted: beyond this the O(m²) windows are
+/// pointless on any real frame and would only make a typo look like a hang.
+pub const MAX_WINDOW: usize = 255;
+
+/// Every parameter of the paper's method, under the names the CLI uses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    /// `--window`, m: side of the detection window (odd, ≥ 3).
+    pub window: usize,
+    /// `--threshold`, T: a pixel is noisy when it is more than T local σ from the local mean.
+    pub threshold: f64,
+    /// `--firefly-k`, K: a pixel is a firefly when it exceeds the local median by K local σ.
+    pub firefly_k: f64,
+    /// `--min-clean`, n: the window grows until it holds at least n clean pixels.
+    pub min_clean: usize,
+    /// `--max-window`, m_max: the window never grows beyond this side (odd, ≥ m).
+    pub max_window: usize,
+    /// `--beta`, β > 1: spatial weight β^(−d).
+    pub beta: f64,
+    /// `--sigma-i`, σ_I > 0: photometric weight exp(−|Δ|/σ_I), on the 0–255 scale for PNG.
+    pub sigma_i: f64,
+    /// `--kappa`, κ: exponent of the weighted power mean (1 arithmetic, 0 geometric).
+    pub kappa: f64,
+}
+
+/// The named parameter sets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    /// ALGORITHM.md section 1, literally.
+    Paper,
+}
+
+impl Params {
+    /// The `paper` preset: the paper's ranges where it gives them (T ∈ [1.5, 3], K ∈ [4, 8]),
+    /// and for the values it leaves open the ones ALGORITHM.md section 2 measured with.
+    pub const PAPER: Params = Params {
+        window: 3,
+        threshold: 1.5,
+        firefly_k: 6.0,
+        min_clean: 4,
+        max_window: 9,
+        beta: 1.5,
+        sigma_i: 20.0,
+        kappa: 1.0,
+    };
+
+    /// The parameters of a preset.
+    pub fn preset(preset: Preset) -> Params {
+        match preset {
+            Preset::Paper => Params::PAPER,
+        }
+    }
+
+    /// Checks every range; the message names the CLI flag.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |msg: String| Err(Error::InvalidParameter(msg));
+        let odd_window = |name: &str, v: usize| -> Result<()> {
+            if v < 3 || v % 2 == 0 {
+                return bad(format!(
+                    "--{name} must be an odd number of at least 3 (got {v})"
+                ));
+            }
+            if v > MAX_WINDOW {
+                return bad(format!("--{name} must be at most {MAX_WINDOW} (got {v})"));
+            }
+            Ok(())
+        };
+        odd_window("window", self.window)?;
+        odd_window("max-window", self.max_window)?;
+        if self.max_window < self.window {
+            return bad(format!(
+                "--max-window ({}) must not be smaller than --window ({})",
+                self.max_window, self.window
+            ));
+        }
+        let finite = |name: &str, v: f64| -> Result<()> {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                bad(format!("--{name} must be a finite number (got {v})"))
+            }
+        };
+        finite("threshold", self.threshold)?;
+        finite("firefly-k", self.firefly_k)?;
+        finite("beta", self.beta)?;
+        finite("sigma-i", self.sigma_i)?;
+        finite("kappa", self.kappa)?;
+        if self.threshold < 0.0 {
+            return bad(format!(
+                "--threshold must not be negative (got {})",
+                self.threshold
+            ));
+        }
+        if self.firefly_k < 0.0 {
+            return bad(format!(
+                "--firefly-k must not be negative (got {})",
+                self.firefly_k
+            ));
+        }
+        if self.beta <= 1.0 {
+            return bad(format!("--beta must be greater than 1 (got {})", self.beta));
+        }
+        if self.sigma_i <= 0.0 {
+            return bad(format!(
+                "--sigma-i must be greater than 0 (got {})",
+                self.sigma_i
+            ));
+        }
+        if self.min_clean > self.max_window * self.max_window {
+            return bad(format!(
+                "--min-clean ({}) can never be met in a {}x{} window",
+                self.min_clean, self.max_window, self.max_window
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params::PAPER
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(f: impl FnOnce(&mut Params)) -> Result<()> {
+        let mut p = Params::PAPER;
+        f(&mut p);
+        p.validate()
+    }
+
+    #[test]
+    fn paper_preset_is_valid() {
+        Params::PAPER.validate().unwrap();
+    }
+
+    #[test]
+    fn ranges_are_enforced() {
+        assert!(with(|p| p.window = 4).is_err());
+        assert!(with(|p| p.window = 1).is_err());
+        assert!(with(|p| p.max_window = 8).is_err());
+        assert!(with(|p| {
+            p.window = 7;
+            p.max_window = 5
+        })
+        .is_err());
+        assert!(with(|p| p.beta = 1.0).is_err());
+        assert!(with(|p| p.sigma_i = 0.0).is_err());
+        assert!(with(|p| p.sigma_i = f64::NAN).is_err());
+        assert!(with(|p| p.kappa = f64::INFINITY).is_err());
+        assert!(with(|p| p.threshold = -1.0).is_err());
+        assert!(with(|p| p.min_clean = 82).is_err());
+        assert!(with(|p| p.min_clean = 81).is_ok());
+        assert!(with(|p| p.kappa = -2.0).is_ok());
+    }
+
+    #[test]
+    fn messages_name_the_flag() {
+        let e = with(|p| p.window = 4).unwrap_err().to_string();
+        assert!(e.contains("--window"), "{e}");
+        let e = with(|p| p.beta = 0.5).unwrap_err().to_string();
+        assert!(e.contains("--beta"), "{e}");
+    }
+}
