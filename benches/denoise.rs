@@ -1,1 +1,121 @@
-fn main() {}
+//! Criterion benches on the fixtures: each kernel, the whole paper pipeline, serial
+//! against parallel, and a 1920x1080 frame tiled from a fixture.
+//!
+//!   cargo bench --bench denoise
+//!
+//! Throughput is reported in pixels per second (criterion's "elem/s").
+
+use awam::{io, Image, Params};
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use std::path::PathBuf;
+
+fn fixture(name: &str) -> Image {
+    let scene = name.split('_').next().unwrap();
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(scene)
+        .join(name);
+    io::read(&p, u64::MAX).unwrap().image
+}
+
+/// A `w x h` frame made by mirroring `src` (so there are no seams of artificial edges).
+pub fn tiled(src: &Image, w: usize, h: usize) -> Image {
+    let mirror = |i: usize, n: usize| {
+        let period = 2 * n;
+        let j = i % period;
+        if j < n {
+            j
+        } else {
+            period - 1 - j
+        }
+    };
+    let color = src
+        .color
+        .iter()
+        .map(|p| {
+            (0..w * h)
+                .map(|i| p[mirror(i / w, src.height) * src.width + mirror(i % w, src.width)])
+                .collect()
+        })
+        .collect();
+    Image::new(w, h, color, None, src.transfer).unwrap()
+}
+
+fn pools() -> Vec<(usize, rayon::ThreadPool)> {
+    let all = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut v = vec![1];
+    if all > 1 {
+        v.push(all);
+    }
+    v.into_iter()
+        .map(|n| {
+            (
+                n,
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .unwrap(),
+            )
+        })
+        .collect()
+}
+
+fn kernels(c: &mut Criterion) {
+    let img = fixture("cornell_0016spp.png");
+    let (w, h) = (img.width, img.height);
+    let p = Params::PAPER;
+    let plane = &img.color[0];
+    let mut a1 = vec![0f32; w * h];
+    let mut mask = vec![0u8; w * h];
+    awam::firefly::replace_fireflies(plane, w, h, p.window, p.firefly_k, &mut a1, &mut mask);
+    let mut g = c.benchmark_group("kernels-256x192");
+    g.throughput(Throughput::Elements((w * h) as u64));
+    for (n, pool) in pools() {
+        g.bench_function(BenchmarkId::new("firefly", n), |b| {
+            b.iter(|| {
+                pool.install(|| {
+                    awam::firefly::replace_fireflies(
+                        plane,
+                        w,
+                        h,
+                        p.window,
+                        p.firefly_k,
+                        &mut a1,
+                        &mut mask,
+                    )
+                })
+            })
+        });
+        g.bench_function(BenchmarkId::new("noise", n), |b| {
+            b.iter(|| {
+                pool.install(|| {
+                    awam::noise::noise_mask(&a1, w, h, p.window, p.threshold, &mut mask)
+                })
+            })
+        });
+        let mut out = vec![0f32; w * h];
+        g.bench_function(BenchmarkId::new("reconstruct", n), |b| {
+            b.iter(|| pool.install(|| awam::filter::reconstruct(&a1, &mask, w, h, &p, &mut out)))
+        });
+    }
+    g.finish();
+}
+
+fn pipeline(c: &mut Criterion) {
+    let small = fixture("cornell_0016spp.png");
+    let hd = tiled(&fixture("checker_0016spp.exr"), 1920, 1080);
+    let mut g = c.benchmark_group("pipeline");
+    g.sample_size(10);
+    for (label, img) in [("paper-256x192", &small), ("paper-1920x1080", &hd)] {
+        g.throughput(Throughput::Elements(img.pixels() as u64));
+        for (n, pool) in pools() {
+            g.bench_function(BenchmarkId::new(label, n), |b| {
+                b.iter(|| pool.install(|| awam::denoise(img, &Params::PAPER).unwrap()))
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, kernels, pipeline);
+criterion_main!(benches);

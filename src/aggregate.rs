@@ -80,7 +80,7 @@ mod tests {
         normalize_log_weights(&mut w);
         let raw: Vec<f64> = nb
             .iter()
-            .map(|&(d, p)| beta.powf(-d) * (-(p - c as f64).abs() / si).exp())
+            .map(|&(d, p)| beta.powf(-d) * (-(p - c).abs() / si).exp())
             .collect();
         let sum: f64 = raw.iter().sum();
         for (a, r) in w.iter().zip(&raw) {

@@ -61,10 +61,10 @@ pub struct DenoiseArgs {
     #[arg(long, value_name = "M")]
     pub window: Option<usize>,
     /// T: noisy when more than T local standard deviations from the local mean [paper: 1.5].
-    #[arg(long, value_name = "T", allow_negative_numbers = true)]
+    #[arg(long, value_name = "T", allow_hyphen_values = true)]
     pub threshold: Option<f64>,
     /// K: firefly when above the local median by more than K local standard deviations [paper: 6].
-    #[arg(long, value_name = "K", allow_negative_numbers = true)]
+    #[arg(long, value_name = "K", allow_hyphen_values = true)]
     pub firefly_k: Option<f64>,
     /// n: grow the window until it holds at least n clean pixels [paper: 4].
     #[arg(long, value_name = "N")]
@@ -73,13 +73,13 @@ pub struct DenoiseArgs {
     #[arg(long, value_name = "M")]
     pub max_window: Option<usize>,
     /// beta > 1: spatial weight beta^(-distance) [paper: 1.5].
-    #[arg(long, value_name = "B", allow_negative_numbers = true)]
+    #[arg(long, value_name = "B", allow_hyphen_values = true)]
     pub beta: Option<f64>,
     /// sigma_I > 0: photometric weight exp(-|difference|/sigma_I), 0-255 scale for PNG [paper: 20].
-    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub sigma_i: Option<f64>,
     /// kappa: power-mean exponent; 1 arithmetic, 0 geometric, 2 quadratic [paper: 1].
-    #[arg(long, value_name = "K", allow_negative_numbers = true)]
+    #[arg(long, value_name = "K", allow_hyphen_values = true)]
     pub kappa: Option<f64>,
     /// Write the noise mask (255 where any channel is noisy) as an 8-bit PNG.
     #[arg(long, value_name = "FILE")]

@@ -16,6 +16,9 @@ pub enum Transfer {
     Linear,
 }
 
+/// A per-sample conversion.
+type ValueMap = fn(f32) -> f32;
+
 /// A planar image: `color[c][y * width + x]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Image {
@@ -97,7 +100,7 @@ impl Image {
         if transfer == self.transfer {
             return self.clone();
         }
-        let (color_fn, alpha_fn): (fn(f32) -> f32, fn(f32) -> f32) = match transfer {
+        let (color_fn, alpha_fn): (ValueMap, ValueMap) = match transfer {
             Transfer::Linear => (|v| crate::color::srgb_to_linear(v / 255.0), |a| a / 255.0),
             Transfer::Srgb255 => (
                 |v| crate::color::linear_to_srgb(v) * 255.0,

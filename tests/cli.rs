@@ -1,0 +1,363 @@
+//! The real binary in temporary folders: success, every error path, masks, atomic writes,
+//! determinism across thread counts.
+
+mod common;
+use awam::io;
+use common::{awam, expect_code, fixture, listing};
+use std::fs;
+use std::path::Path;
+
+const PNG16: &str = "cornell_0016spp.png";
+const EXR16: &str = "cornell_0016spp.exr";
+
+fn tmp() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
+}
+
+#[test]
+fn denoises_png_and_exr_and_prints_a_summary() {
+    let d = tmp();
+    for name in [PNG16, EXR16] {
+        let out = d.path().join(name);
+        let o = awam(&[&"denoise", &fixture("cornell", name), &"-o", &out]);
+        let err = expect_code(&o, 0);
+        assert!(
+            err.contains("256x192 RGB") && err.contains("noisy") && err.contains("fireflies"),
+            "{err}"
+        );
+        assert_eq!(err.lines().count(), 1, "{err}");
+        let back = io::read(&out, u64::MAX).unwrap();
+        assert_eq!((back.image.width, back.image.height), (256, 192));
+    }
+}
+
+#[test]
+fn quiet_prints_nothing() {
+    let d = tmp();
+    let o = awam(&[
+        &"denoise",
+        &fixture("cornell", PNG16),
+        &"-o",
+        &d.path().join("o.png"),
+        &"--quiet",
+    ]);
+    assert_eq!(expect_code(&o, 0), "");
+    assert!(o.stdout.is_empty());
+}
+
+#[test]
+fn invalid_parameters_exit_2_before_reading_any_file() {
+    let d = tmp();
+    // The input does not exist: reading it would give exit code 1, so exit code 2 shows
+    // that the parameters were refused first.
+    let missing = d.path().join("missing.png");
+    let out = d.path().join("o.png");
+    let cases: &[(&[&str], &str)] = &[
+        (&["--window", "4"], "--window"),
+        (&["--window", "1"], "--window"),
+        (&["--max-window", "7", "--window", "9"], "--max-window"),
+        (&["--max-window", "10"], "--max-window"),
+        (&["--beta", "1"], "--beta"),
+        (&["--beta", "0.5"], "--beta"),
+        (&["--sigma-i", "0"], "--sigma-i"),
+        (&["--sigma-i", "-3"], "--sigma-i"),
+        (&["--threshold", "nan"], "--threshold"),
+        (&["--kappa", "inf"], "--kappa"),
+        (&["--firefly-k", "-inf"], "--firefly-k"),
+        (&["--beta", "NaN"], "--beta"),
+        (&["--window", "abc"], "--window"),
+        (&["--preset", "nope"], "--preset"),
+    ];
+    for (flags, name) in cases {
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"denoise", &missing, &"-o", &out];
+        for f in flags.iter() {
+            args.push(f);
+        }
+        let err = expect_code(&awam(&args), 2);
+        assert!(err.contains(name), "{flags:?}: {err}");
+    }
+    assert!(listing(d.path()).is_empty());
+}
+
+#[test]
+fn unsupported_extensions_are_usage_errors() {
+    let d = tmp();
+    let err = expect_code(
+        &awam(&[
+            &"denoise",
+            &fixture("cornell", PNG16),
+            &"-o",
+            &d.path().join("o.tif"),
+        ]),
+        2,
+    );
+    assert!(err.contains(".tif"), "{err}");
+    let err = expect_code(
+        &awam(&[
+            &"denoise",
+            &d.path().join("in.jpg"),
+            &"-o",
+            &d.path().join("o.png"),
+        ]),
+        2,
+    );
+    assert!(err.contains(".jpg"), "{err}");
+    let err = expect_code(
+        &awam(&[
+            &"denoise",
+            &fixture("cornell", PNG16),
+            &"-o",
+            &d.path().join("o.png"),
+            &"--mask",
+            &d.path().join("m.exr"),
+        ]),
+        2,
+    );
+    assert!(err.contains("PNG"), "{err}");
+    expect_code(&awam(&[&"denoise", &fixture("cornell", PNG16)]), 2);
+}
+
+fn assert_read_error(input: &Path, what: &str) {
+    let d = tmp();
+    let out = d.path().join(format!(
+        "o.{}",
+        input.extension().unwrap().to_str().unwrap()
+    ));
+    let err = expect_code(&awam(&[&"denoise", &input, &"-o", &out]), 1);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains(&input.display().to_string()), "{err}");
+    assert!(
+        err.to_lowercase().contains(what),
+        "expected '{what}': {err}"
+    );
+    assert!(listing(d.path()).is_empty(), "left {:?}", listing(d.path()));
+}
+
+#[test]
+fn bad_files_give_one_line_and_exit_1() {
+    let d = tmp();
+    assert_read_error(&d.path().join("missing.png"), "no such file");
+    assert_read_error(&d.path().join("missing.exr"), "no such file");
+
+    let png = fs::read(fixture("cornell", PNG16)).unwrap();
+    let exr = fs::read(fixture("cornell", EXR16)).unwrap();
+    let write = |name: &str, bytes: &[u8]| {
+        let p = d.path().join(name);
+        fs::write(&p, bytes).unwrap();
+        p
+    };
+    assert_read_error(&write("png-bytes.exr", &png), "content is png");
+    assert_read_error(&write("exr-bytes.png", &exr), "content is openexr");
+    assert_read_error(&write("text.png", b"hello, world"), "not a png");
+    assert_read_error(&write("empty.exr", b""), "empty");
+    assert_read_error(&write("trunc.png", &png[..png.len() / 2]), "end of file");
+    assert_read_error(&write("trunc-header.exr", &exr[..200]), "");
+    assert_read_error(&write("trunc.exr", &exr[..exr.len() / 2]), "");
+    let mut garbled = exr.clone();
+    for b in garbled[400..].iter_mut().step_by(7) {
+        *b ^= 0x5a;
+    }
+    assert_read_error(&write("garbled.exr", &garbled), "");
+
+    let dir = d.path().join("dir.png");
+    fs::create_dir(&dir).unwrap();
+    assert_read_error(&dir, "");
+}
+
+#[test]
+fn max_pixels_refuses_large_headers() {
+    let d = tmp();
+    for name in [PNG16, EXR16] {
+        let out = d.path().join(name);
+        let err = expect_code(
+            &awam(&[
+                &"denoise",
+                &fixture("cornell", name),
+                &"-o",
+                &out,
+                &"--max-pixels",
+                &"49151",
+            ]),
+            1,
+        );
+        assert!(
+            err.contains("49152 pixels") && err.contains("--max-pixels"),
+            "{err}"
+        );
+        expect_code(
+            &awam(&[
+                &"denoise",
+                &fixture("cornell", name),
+                &"-o",
+                &out,
+                &"--max-pixels",
+                &"49152",
+                &"-q",
+            ]),
+            0,
+        );
+    }
+}
+
+#[test]
+fn writing_over_the_input_needs_in_place() {
+    let d = tmp();
+    let input = d.path().join("frame.png");
+    fs::copy(fixture("cornell", PNG16), &input).unwrap();
+    let before = fs::read(&input).unwrap();
+    let err = expect_code(&awam(&[&"denoise", &input, &"-o", &input]), 2);
+    assert!(err.contains("--in-place"), "{err}");
+    // the same file under another spelling
+    let other = d.path().join(".").join("frame.png");
+    expect_code(&awam(&[&"denoise", &input, &"-o", &other]), 2);
+    assert_eq!(fs::read(&input).unwrap(), before);
+    expect_code(&awam(&[&"denoise", &input, &"--in-place", &"-q"]), 0);
+    assert_ne!(fs::read(&input).unwrap(), before);
+    assert_eq!(listing(d.path()), vec!["frame.png"]);
+}
+
+#[test]
+fn a_failed_run_keeps_the_existing_output() {
+    let d = tmp();
+    let out = d.path().join("o.png");
+    fs::write(&out, b"precious").unwrap();
+    let bad = d.path().join("bad.png");
+    fs::write(&bad, b"\x89PNG\r\n\x1a\nnot really").unwrap();
+    expect_code(&awam(&[&"denoise", &bad, &"-o", &out]), 1);
+    assert_eq!(fs::read(&out).unwrap(), b"precious");
+    assert_eq!(listing(d.path()), vec!["bad.png", "o.png"]);
+    // a folder that does not exist: nothing written anywhere
+    let err = expect_code(
+        &awam(&[
+            &"denoise",
+            &fixture("cornell", PNG16),
+            &"-o",
+            &d.path().join("no/such/dir/o.png"),
+        ]),
+        1,
+    );
+    assert!(err.contains("can't write"), "{err}");
+}
+
+#[test]
+fn masks_are_8bit_binary_pngs() {
+    let d = tmp();
+    let (m, f) = (d.path().join("mask.png"), d.path().join("ff.png"));
+    // K = 2 makes the firefly test fire at m = 3 so both masks have content.
+    let o = awam(&[
+        &"denoise",
+        &fixture("cornell", PNG16),
+        &"-o",
+        &d.path().join("o.png"),
+        &"--mask",
+        &m,
+        &"--firefly-mask",
+        &f,
+        &"--firefly-k",
+        &"2",
+    ]);
+    let err = expect_code(&o, 0);
+    for p in [&m, &f] {
+        let img = image::open(p).unwrap();
+        assert_eq!(img.color(), image::ColorType::L8);
+        assert_eq!((img.width(), img.height()), (256, 192));
+        let bytes = img.as_bytes();
+        assert!(bytes.iter().all(|&b| b == 0 || b == 255));
+        assert!(bytes.contains(&255));
+    }
+    let noisy = image::open(&m)
+        .unwrap()
+        .as_bytes()
+        .iter()
+        .filter(|&&b| b == 255)
+        .count();
+    assert!(err.contains(&format!("({noisy} px)")), "{err}");
+}
+
+#[test]
+fn output_is_byte_identical_for_every_thread_count() {
+    let d = tmp();
+    for name in [PNG16, EXR16] {
+        let ext = Path::new(name).extension().unwrap().to_str().unwrap();
+        let mut outs = Vec::new();
+        for t in ["1", "2", "3", "0"] {
+            let out = d.path().join(format!("t{t}.{ext}"));
+            expect_code(
+                &awam(&[
+                    &"denoise",
+                    &fixture("cornell", name),
+                    &"-o",
+                    &out,
+                    &"--threads",
+                    &t,
+                    &"-q",
+                    &"--firefly-k",
+                    &"2.5",
+                ]),
+                0,
+            );
+            outs.push(fs::read(&out).unwrap());
+        }
+        assert!(
+            outs.windows(2).all(|w| w[0] == w[1]),
+            "{name}: outputs differ across thread counts"
+        );
+    }
+}
+
+#[test]
+fn non_finite_and_negative_exr_values_are_counted_and_replaced() {
+    let d = tmp();
+    let input = d.path().join("bad.exr");
+    let mut img = io::read(&fixture("cornell", EXR16), u64::MAX).unwrap();
+    img.image.color[0][1000] = f32::NAN;
+    img.image.color[1][2000] = f32::INFINITY;
+    img.image.color[2][3000] = f32::NEG_INFINITY;
+    img.image.color[2][4000] = -0.25;
+    io::write(&input, &img.image, Some(&img.source)).unwrap();
+    let out = d.path().join("o.exr");
+    let err = expect_code(&awam(&[&"denoise", &input, &"-o", &out]), 0);
+    assert!(
+        err.contains("non-finite 3") && err.contains("negative 1"),
+        "{err}"
+    );
+    let back = io::read(&out, u64::MAX).unwrap();
+    assert!(back
+        .image
+        .color
+        .iter()
+        .flatten()
+        .all(|v| v.is_finite() && *v >= 0.0));
+}
+
+#[test]
+fn help_shows_every_parameter_and_its_default() {
+    let o = awam(&[&"denoise", &"--help"]);
+    let text = String::from_utf8_lossy(&o.stdout)
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ");
+    for flag in [
+        "--window",
+        "--threshold",
+        "--firefly-k",
+        "--min-clean",
+        "--max-window",
+        "--beta",
+        "--sigma-i",
+        "--kappa",
+        "--mask",
+        "--firefly-mask",
+        "--threads",
+        "--in-place",
+        "--max-pixels",
+        "--quiet",
+        "--preset",
+    ] {
+        assert!(text.contains(flag), "{flag} missing from help");
+    }
+    assert!(
+        text.contains("[paper: 1.5]") && text.contains("[paper: 20]"),
+        "{text}"
+    );
+}
