@@ -5,6 +5,7 @@
 //! or parameter, refused before any file is read), 130 interrupted.
 
 use crate::io::{self, Format};
+use crate::method::Method;
 use crate::params::{Params, Preset};
 use anyhow::{anyhow, Context};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -33,6 +34,9 @@ pub enum Command {
     /// Denoise one image: statistical noise detection, firefly replacement and
     /// weighted power-mean reconstruction over an adaptive window.
     Denoise(DenoiseArgs),
+    /// Score images against a reference (MAE, PSNR, SSIM, relMSE), or compare denoising
+    /// methods on them as the paper does (--methods).
+    Eval(EvalArgs),
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,6 +58,36 @@ pub struct DenoiseArgs {
     /// Output image (.png or .exr; the format follows the extension).
     #[arg(short, long, value_name = "FILE", required_unless_present = "in_place")]
     pub output: Option<PathBuf>,
+    /// Denoising method.
+    #[arg(long, value_enum, default_value = "awam")]
+    pub method: MethodArg,
+    #[command(flatten)]
+    pub awam: AwamArgs,
+    #[command(flatten)]
+    pub baseline: BaselineArgs,
+    /// Write the noise mask (255 where any channel is noisy) as an 8-bit PNG.
+    #[arg(long, value_name = "FILE")]
+    pub mask: Option<PathBuf>,
+    /// Write the firefly mask (255 where any channel is a firefly) as an 8-bit PNG.
+    #[arg(long, value_name = "FILE")]
+    pub firefly_mask: Option<PathBuf>,
+    /// Allow writing over the input (the default output when -o is not given).
+    #[arg(long)]
+    pub in_place: bool,
+    /// Refuse images whose header declares more pixels than this.
+    #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// Worker threads; 0 uses every core. The output is the same for every value.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub threads: usize,
+    /// Do not print the summary line.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+/// The AWAM-MC parameters, shared by `denoise` and `eval`.
+#[derive(Args, Debug, Clone)]
+pub struct AwamArgs {
     /// Parameter preset.
     #[arg(long, value_enum, default_value = "paper")]
     pub preset: PresetArg,
@@ -81,24 +115,101 @@ pub struct DenoiseArgs {
     /// kappa: power-mean exponent; 1 arithmetic, 0 geometric, 2 quadratic [paper: 1].
     #[arg(long, value_name = "K", allow_hyphen_values = true)]
     pub kappa: Option<f64>,
-    /// Write the noise mask (255 where any channel is noisy) as an 8-bit PNG.
-    #[arg(long, value_name = "FILE")]
-    pub mask: Option<PathBuf>,
-    /// Write the firefly mask (255 where any channel is a firefly) as an 8-bit PNG.
-    #[arg(long, value_name = "FILE")]
-    pub firefly_mask: Option<PathBuf>,
-    /// Allow writing over the input (the default output when -o is not given).
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MethodArg {
+    /// AWAM-MC (the --preset and its parameters).
+    Awam,
+    /// Median filter (--radius).
+    Median,
+    /// Gaussian blur (--sigma).
+    Gaussian,
+    /// Bilateral filter (--diameter, --sigma-color, --sigma-space).
+    Bilateral,
+    /// Non-local means (--h, --patch, --search).
+    Nlmeans,
+}
+
+/// Parameters of the baseline filters (`--method median|gaussian|bilateral|nlmeans`).
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "Baseline parameters")]
+pub struct BaselineArgs {
+    /// median: window radius, the window is (2r+1)² [default: 1].
+    #[arg(long, value_name = "R")]
+    pub radius: Option<usize>,
+    /// gaussian: standard deviation in pixels [default: 1].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub sigma: Option<f64>,
+    /// bilateral: neighbourhood diameter; 0 derives it from --sigma-space [default: 9].
+    #[arg(long, value_name = "D", allow_hyphen_values = true)]
+    pub diameter: Option<i32>,
+    /// bilateral: colour sigma, 0-255 scale [default: 40].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub sigma_color: Option<f64>,
+    /// bilateral: space sigma in pixels [default: 4].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub sigma_space: Option<f64>,
+    /// nlmeans: filter strength h, 0-255 scale [default: 10].
+    #[arg(long, value_name = "H", allow_hyphen_values = true)]
+    pub h: Option<f64>,
+    /// nlmeans: patch side, odd [default: 7].
+    #[arg(long, value_name = "N")]
+    pub patch: Option<usize>,
+    /// nlmeans: search window side, odd [default: 21].
+    #[arg(long, value_name = "N")]
+    pub search: Option<usize>,
+}
+
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Without --methods, each INPUT is scored as it is. With --methods, each INPUT is \
+denoised by each method and the paper's table is printed: PSNR / MAE per method, then seconds.\n\
+Scores are on the 0-255 scale over all colour channels; EXR is judged after the sRGB curve, clamped and \
+rounded to 8 bits. relMSE is on linear values (EXR only).\n\
+--tune grids: median radius 1,2; gaussian sigma 0.6,0.9,1.3,2; bilateral d 9, sigma-color 20,40,70,110,160, \
+sigma-space 2,4; nlmeans h 6,10,15,22,32,45 (patch 7, search 21). AWAM-MC is never tuned."
+)]
+pub struct EvalArgs {
+    /// Images to score (the spp level is read from names like shot_0016spp.exr).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// The reference (ground-truth) image.
+    #[arg(long, short = 'r', value_name = "FILE")]
+    pub reference: PathBuf,
+    /// Denoise each input with these methods (comma-separated, or 'all').
+    #[arg(long, value_name = "LIST")]
+    pub methods: Option<String>,
+    /// Search each baseline's grid and keep its best PSNR per input.
     #[arg(long)]
-    pub in_place: bool,
+    pub tune: bool,
+    #[command(flatten)]
+    pub awam: AwamArgs,
+    /// Print JSON records instead of the table.
+    #[arg(long, conflicts_with = "csv")]
+    pub json: bool,
+    /// Print CSV instead of the table.
+    #[arg(long)]
+    pub csv: bool,
+    /// Write PSNR against spp, one line per method, as SVG.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    /// Write the paper's Figure 1: one crop per input as rows; noisy, each method and the
+    /// reference as columns (PNG).
+    #[arg(long, value_name = "FILE.png")]
+    pub montage: Option<PathBuf>,
+    /// The montage's crop, X,Y,W,H in pixels [default: the whole image].
+    #[arg(long, value_name = "X,Y,W,H")]
+    pub crop: Option<crate::report::Crop>,
+    /// Montage magnification [default: 2 with --crop, else 1].
+    #[arg(long, value_name = "N")]
+    pub zoom: Option<usize>,
     /// Refuse images whose header declares more pixels than this.
     #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
-    /// Worker threads; 0 uses every core. The output is the same for every value.
+    /// Worker threads; 0 uses every core.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub threads: usize,
-    /// Do not print the summary line.
-    #[arg(short, long)]
-    pub quiet: bool,
 }
 
 /// A mistake in how awam was called: reported with exit code 2.
@@ -106,11 +217,11 @@ pub struct DenoiseArgs {
 #[error("{0}")]
 pub struct UsageError(pub String);
 
-fn usage(msg: impl Into<String>) -> anyhow::Error {
+pub(crate) fn usage(msg: impl Into<String>) -> anyhow::Error {
     UsageError(msg.into()).into()
 }
 
-impl DenoiseArgs {
+impl AwamArgs {
     /// The preset with every given flag applied, validated.
     pub fn params(&self) -> anyhow::Result<Params> {
         let mut p = Params::preset(match self.preset {
@@ -122,6 +233,120 @@ impl DenoiseArgs {
         set!(window, threshold, firefly_k, min_clean, max_window, beta, sigma_i, kappa);
         p.validate().map_err(|e| usage(e.to_string()))?;
         Ok(p)
+    }
+}
+
+impl BaselineArgs {
+    /// Flags given that `method` does not take.
+    fn foreign(&self, method: MethodArg) -> Vec<&'static str> {
+        let given = [
+            ("--radius", self.radius.is_some(), MethodArg::Median),
+            ("--sigma", self.sigma.is_some(), MethodArg::Gaussian),
+            ("--diameter", self.diameter.is_some(), MethodArg::Bilateral),
+            (
+                "--sigma-color",
+                self.sigma_color.is_some(),
+                MethodArg::Bilateral,
+            ),
+            (
+                "--sigma-space",
+                self.sigma_space.is_some(),
+                MethodArg::Bilateral,
+            ),
+            ("--h", self.h.is_some(), MethodArg::Nlmeans),
+            ("--patch", self.patch.is_some(), MethodArg::Nlmeans),
+            ("--search", self.search.is_some(), MethodArg::Nlmeans),
+        ];
+        given
+            .iter()
+            .filter(|(_, set, owner)| *set && *owner != method)
+            .map(|(n, _, _)| *n)
+            .collect()
+    }
+}
+
+impl AwamArgs {
+    /// AWAM-MC flags given explicitly (they make no sense with a baseline method).
+    fn given(&self) -> Vec<&'static str> {
+        let flags = [
+            ("--window", self.window.is_some()),
+            ("--threshold", self.threshold.is_some()),
+            ("--firefly-k", self.firefly_k.is_some()),
+            ("--min-clean", self.min_clean.is_some()),
+            ("--max-window", self.max_window.is_some()),
+            ("--beta", self.beta.is_some()),
+            ("--sigma-i", self.sigma_i.is_some()),
+            ("--kappa", self.kappa.is_some()),
+        ];
+        flags.iter().filter(|f| f.1).map(|f| f.0).collect()
+    }
+}
+
+impl DenoiseArgs {
+    /// The method with its validated parameters.
+    pub fn method(&self) -> anyhow::Result<Method> {
+        let b = &self.baseline;
+        let foreign = b.foreign(self.method);
+        if let Some(f) = foreign.first() {
+            return Err(usage(format!(
+                "{f} does not apply to --method {}",
+                self.method_name()
+            )));
+        }
+        if self.method != MethodArg::Awam {
+            if let Some(f) = self.awam.given().first() {
+                return Err(usage(format!(
+                    "{f} applies to --method awam, not {}",
+                    self.method_name()
+                )));
+            }
+        }
+        let m = match self.method {
+            MethodArg::Awam => Method::Awam(self.awam.params()?),
+            MethodArg::Median => Method::Median {
+                radius: b.radius.unwrap_or(1),
+            },
+            MethodArg::Gaussian => Method::Gaussian {
+                sigma: b.sigma.unwrap_or(1.0),
+            },
+            MethodArg::Bilateral => {
+                let Method::Bilateral {
+                    diameter,
+                    sigma_color,
+                    sigma_space,
+                } = Method::BILATERAL
+                else {
+                    unreachable!()
+                };
+                Method::Bilateral {
+                    diameter: b.diameter.unwrap_or(diameter),
+                    sigma_color: b.sigma_color.unwrap_or(sigma_color),
+                    sigma_space: b.sigma_space.unwrap_or(sigma_space),
+                }
+            }
+            MethodArg::Nlmeans => {
+                let Method::NlMeans { h, patch, search } = Method::NLMEANS else {
+                    unreachable!()
+                };
+                Method::NlMeans {
+                    h: b.h.unwrap_or(h),
+                    patch: b.patch.unwrap_or(patch),
+                    search: b.search.unwrap_or(search),
+                }
+            }
+        };
+        m.validate().map_err(|e| usage(e.to_string()))?;
+        Ok(m)
+    }
+
+    fn method_name(&self) -> &'static str {
+        match self.method {
+            MethodArg::Awam => "awam",
+            MethodArg::Median => "median",
+            MethodArg::Gaussian => "gaussian",
+            MethodArg::Bilateral => "bilateral",
+            MethodArg::Nlmeans => "nlmeans",
+        }
     }
 }
 
@@ -158,10 +383,11 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Denoise(args) => denoise(&args),
+        Command::Eval(args) => crate::cli_eval::eval(&args),
     }
 }
 
-fn check_format(path: &Path) -> anyhow::Result<Format> {
+pub(crate) fn check_format(path: &Path) -> anyhow::Result<Format> {
     Format::from_path(path).map_err(|e| usage(e.to_string()))
 }
 
@@ -180,7 +406,7 @@ fn same_file(a: &Path, b: &Path) -> bool {
     matches!((canon(a), canon(b)), (Some(x), Some(y)) if x == y)
 }
 
-fn build_pool(threads: usize) -> anyhow::Result<()> {
+pub(crate) fn build_pool(threads: usize) -> anyhow::Result<()> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global()
@@ -195,7 +421,10 @@ fn build_pool(threads: usize) -> anyhow::Result<()> {
 
 fn denoise(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     // Everything about the call is checked before any file is read.
-    let params = args.params()?;
+    let method = args.method()?;
+    if method.name() != "awam" && (args.mask.is_some() || args.firefly_mask.is_some()) {
+        return Err(usage("--mask and --firefly-mask need --method awam"));
+    }
     check_format(&args.input)?;
     let output = args.output.clone().unwrap_or_else(|| args.input.clone());
     check_format(&output)?;
@@ -225,7 +454,23 @@ fn denoise(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     let input = &args.input;
     let decoded = io::read(input, args.max_pixels)
         .with_context(|| format!("can't read {}", input.display()))?;
-    let result = crate::denoise(&decoded.image, &params)?;
+    let result = match method {
+        Method::Awam(params) => crate::denoise(&decoded.image, &params)?,
+        baseline => {
+            let image = baseline.apply(&decoded.image)?;
+            let report = crate::Report {
+                width: image.width,
+                height: image.height,
+                ..Default::default()
+            };
+            crate::Denoised {
+                image,
+                noisy_mask: Vec::new(),
+                firefly_mask: Vec::new(),
+                report,
+            }
+        }
+    };
     io::write(&output, &result.image, Some(&decoded.source))
         .with_context(|| format!("can't write {}", output.display()))?;
     if let Some(m) = &args.mask {
@@ -246,7 +491,19 @@ fn denoise(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
         )
         .with_context(|| format!("can't write {}", m.display()))?;
     }
-    if !args.quiet {
+    if !args.quiet && method.name() != "awam" {
+        eprintln!(
+            "awam: {} -> {}: {}x{} {}, {} ({}), {:.2} s",
+            input.display(),
+            output.display(),
+            result.image.width,
+            result.image.height,
+            decoded.image.layout_name(),
+            method.name(),
+            method.describe(),
+            start.elapsed().as_secs_f64()
+        );
+    } else if !args.quiet {
         let r = &result.report;
         eprintln!(
             "awam: {} -> {}: {}x{} {}, noisy {:.1}% ({} px), fireflies {}, non-finite {}, negative {}, {:.2} s",

@@ -29,6 +29,10 @@ pub enum Error {
         limit: u64,
     },
 
+    /// Two images that must match (an output and its reference) do not.
+    #[error("{0}")]
+    Mismatch(String),
+
     /// Reading or writing failed at the operating-system level.
     #[error(transparent)]
     Io(#[from] io::Error),

@@ -10,20 +10,28 @@
 #![forbid(unsafe_code)]
 
 pub mod aggregate;
+pub mod baselines;
 pub mod cli;
+pub mod cli_eval;
 pub mod color;
 pub mod denoise;
 pub mod error;
+pub mod eval;
 pub mod filter;
 pub mod firefly;
+pub mod font;
 pub mod image;
 pub mod io;
+pub mod method;
+pub mod metrics;
 pub mod noise;
 pub mod params;
+pub mod report;
 pub mod sanitize;
 pub mod stats;
 
 pub use crate::denoise::{denoise, Denoised, Report};
 pub use crate::error::{Error, Result};
 pub use crate::image::{Image, Transfer};
+pub use crate::method::Method;
 pub use crate::params::{Params, Preset};
