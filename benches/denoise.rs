@@ -106,11 +106,16 @@ fn pipeline(c: &mut Criterion) {
     let hd = tiled(&fixture("checker_0016spp.exr"), 1920, 1080);
     let mut g = c.benchmark_group("pipeline");
     g.sample_size(10);
-    for (label, img) in [("paper-256x192", &small), ("paper-1920x1080", &hd)] {
+    for (label, img, params) in [
+        ("default-256x192", &small, Params::DEFAULT),
+        ("default-1920x1080", &hd, Params::DEFAULT),
+        ("paper-256x192", &small, Params::PAPER),
+        ("paper-1920x1080", &hd, Params::PAPER),
+    ] {
         g.throughput(Throughput::Elements(img.pixels() as u64));
         for (n, pool) in pools() {
             g.bench_function(BenchmarkId::new(label, n), |b| {
-                b.iter(|| pool.install(|| awam::denoise(img, &Params::PAPER).unwrap()))
+                b.iter(|| pool.install(|| awam::denoise(img, &params).unwrap()))
             });
         }
     }

@@ -41,17 +41,13 @@ pub enum Command {
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PresetArg {
+    /// The improved Monte Carlo denoiser (README: "How the default differs from the paper").
+    Default,
     /// The paper's method read literally (ALGORITHM.md section 1).
     Paper,
 }
 
 #[derive(Args, Debug)]
-#[command(
-    after_help = "Parameters not given on the command line come from the preset. Paper preset: \
---window 3 --threshold 1.5 --firefly-k 6 --min-clean 4 --max-window 9 --beta 1.5 --sigma-i 20 --kappa 1.\n\
-PNG values are on the 0-255 scale (16-bit: v*255/65535), EXR values are linear.\n\
-Exit codes: 0 done, 1 a file could not be read or written, 2 usage error, 130 interrupted."
-)]
 pub struct DenoiseArgs {
     /// Input image (.png or .exr).
     pub input: PathBuf,
@@ -89,30 +85,30 @@ pub struct DenoiseArgs {
 #[derive(Args, Debug, Clone)]
 pub struct AwamArgs {
     /// Parameter preset.
-    #[arg(long, value_enum, default_value = "paper")]
+    #[arg(long, value_enum, default_value = "default")]
     pub preset: PresetArg,
-    /// m: side of the detection window, odd, at least 3 [paper: 3].
+    /// m: window side, odd, at least 3 (paper: detection window; default: the window before growth).
     #[arg(long, value_name = "M")]
     pub window: Option<usize>,
-    /// T: noisy when more than T local standard deviations from the local mean [paper: 1.5].
+    /// T: noise threshold (paper: noisy when more than T local sigma from the local mean; default: the centre's membership is exp(-distance/(T sigma_I))).
     #[arg(long, value_name = "T", allow_hyphen_values = true)]
     pub threshold: Option<f64>,
-    /// K: firefly when above the local median by more than K local standard deviations [paper: 6].
+    /// K: firefly threshold (paper: above the median by K local sigma; default: isolated by K robust spreads, leave-one-out).
     #[arg(long, value_name = "K", allow_hyphen_values = true)]
     pub firefly_k: Option<f64>,
-    /// n: grow the window until it holds at least n clean pixels [paper: 4].
+    /// n: grow the window until it holds n clean pixels (default: an effective count of n).
     #[arg(long, value_name = "N")]
     pub min_clean: Option<usize>,
-    /// m_max: largest window side, odd, at least --window [paper: 9].
+    /// m_max: largest window side, odd, at least --window.
     #[arg(long, value_name = "M")]
     pub max_window: Option<usize>,
-    /// beta > 1: spatial weight beta^(-distance) [paper: 1.5].
+    /// beta > 1: spatial weight beta^(-distance).
     #[arg(long, value_name = "B", allow_hyphen_values = true)]
     pub beta: Option<f64>,
-    /// sigma_I > 0: photometric weight exp(-|difference|/sigma_I), 0-255 scale for PNG [paper: 20].
+    /// sigma_I > 0: photometric weight exp(-|difference|/sigma_I) (paper: 0-255 scale for PNG, linear for EXR; default: a multiple of the local noise level).
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub sigma_i: Option<f64>,
-    /// kappa: power-mean exponent; 1 arithmetic, 0 geometric, 2 quadratic [paper: 1].
+    /// kappa: power-mean exponent; 1 arithmetic, 0 geometric, 2 quadratic (default: on linear values).
     #[arg(long, value_name = "K", allow_hyphen_values = true)]
     pub kappa: Option<f64>,
 }
@@ -225,6 +221,7 @@ impl AwamArgs {
     /// The preset with every given flag applied, validated.
     pub fn params(&self) -> anyhow::Result<Params> {
         let mut p = Params::preset(match self.preset {
+            PresetArg::Default => Preset::Default,
             PresetArg::Paper => Preset::Paper,
         });
         macro_rules! set {
@@ -351,8 +348,34 @@ impl DenoiseArgs {
 }
 
 /// Entry point of the binary: parses argv, runs, prints errors, maps them to exit codes.
+/// The presets' values, for `awam denoise --help` (made from [`Params`], so it cannot go stale).
+pub fn preset_table() -> String {
+    let row = |name: &str, p: &Params| {
+        format!(
+            "  {name:8} --window {} --threshold {} --firefly-k {} --min-clean {} --max-window {} --beta {} --sigma-i {} --kappa {}\n",
+            p.window, p.threshold, p.firefly_k, p.min_clean, p.max_window, p.beta, p.sigma_i, p.kappa
+        )
+    };
+    format!(
+        "Parameters not given on the command line come from the preset:\n{}{}\
+         Exit codes: 0 done, 1 a file could not be read or written, 2 usage error, 130 interrupted.",
+        row("default", &Params::DEFAULT),
+        row("paper", &Params::PAPER)
+    )
+}
+
+/// The clap command with the help texts that are computed at run time.
+pub fn command() -> clap::Command {
+    use clap::CommandFactory;
+    Cli::command().mut_subcommand("denoise", |c| c.after_help(preset_table()))
+}
+
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    use clap::FromArgMatches;
+    let cli = match Cli::from_arg_matches(&command().get_matches()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     let _ = ctrlc::set_handler(|| {
         io::atomic::remove_pending();
         eprintln!("awam: interrupted");

@@ -49,8 +49,12 @@ pub struct Denoised {
     pub report: Report,
 }
 
-/// Runs the paper's method with `params` on every colour channel of `input`.
+/// Runs the model with `params` on every colour channel of `input`: the paper's method for
+/// [`crate::params::Mode::Paper`], the default mode ([`crate::adaptive`]) otherwise.
 pub fn denoise(input: &Image, params: &Params) -> Result<Denoised> {
+    if params.mode == crate::params::Mode::Adaptive {
+        return crate::adaptive::denoise(input, params);
+    }
     params.validate()?;
     let (w, h) = (input.width, input.height);
     let n = w * h;

@@ -9,6 +9,7 @@
 //! sees [`Image`].
 #![forbid(unsafe_code)]
 
+pub mod adaptive;
 pub mod aggregate;
 pub mod baselines;
 pub mod cli;
@@ -17,6 +18,7 @@ pub mod color;
 pub mod denoise;
 pub mod error;
 pub mod eval;
+pub mod fastmath;
 pub mod filter;
 pub mod firefly;
 pub mod font;
@@ -34,4 +36,4 @@ pub use crate::denoise::{denoise, Denoised, Report};
 pub use crate::error::{Error, Result};
 pub use crate::image::{Image, Transfer};
 pub use crate::method::Method;
-pub use crate::params::{Params, Preset};
+pub use crate::params::{Mode, Params, Preset};

@@ -9,9 +9,21 @@ use crate::error::{Error, Result};
 /// pointless on any real frame and would only make a typo look like a hang.
 pub const MAX_WINDOW: usize = 255;
 
-/// Every parameter of the paper's method, under the names the CLI uses.
+/// Which algorithm the parameters drive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// ALGORITHM.md section 1, literally.
+    Paper,
+    /// The improved Monte Carlo denoiser (ALGORITHM.md section 3, [`crate::adaptive`]).
+    Adaptive,
+}
+
+/// Every parameter of the model, under the names the CLI uses. What each means in the
+/// default mode is documented on [`Params::DEFAULT`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Params {
+    /// The algorithm.
+    pub mode: Mode,
     /// `--window`, m: side of the detection window (odd, ≥ 3).
     pub window: usize,
     /// `--threshold`, T: a pixel is noisy when it is more than T local σ from the local mean.
@@ -33,6 +45,8 @@ pub struct Params {
 /// The named parameter sets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
+    /// The improved default mode.
+    Default,
     /// ALGORITHM.md section 1, literally.
     Paper,
 }
@@ -41,6 +55,7 @@ impl Params {
     /// The `paper` preset: the paper's ranges where it gives them (T ∈ [1.5, 3], K ∈ [4, 8]),
     /// and for the values it leaves open the ones ALGORITHM.md section 2 measured with.
     pub const PAPER: Params = Params {
+        mode: Mode::Paper,
         window: 3,
         threshold: 1.5,
         firefly_k: 6.0,
@@ -51,9 +66,29 @@ impl Params {
         kappa: 1.0,
     };
 
+    /// The `default` preset (the improved mode). The same names, read so:
+    /// `window` the window every pixel uses before any growth; `threshold` T scales the
+    /// centre's own membership (a larger T trusts the centre more); `firefly_k` K the
+    /// leave-one-out firefly threshold in robust σ (MAD) units; `min_clean` the effective
+    /// number of neighbours the window grows to; `max_window` the largest window; `beta` the
+    /// spatial decay; `sigma_i` σ_I as a multiple of the local noise level; `kappa` the
+    /// power-mean exponent on linear values.
+    pub const DEFAULT: Params = Params {
+        mode: Mode::Adaptive,
+        window: 5,
+        threshold: 8.0,
+        firefly_k: 4.0,
+        min_clean: 48,
+        max_window: 9,
+        beta: 1.4,
+        sigma_i: 2.0,
+        kappa: 1.0,
+    };
+
     /// The parameters of a preset.
     pub fn preset(preset: Preset) -> Params {
         match preset {
+            Preset::Default => Params::DEFAULT,
             Preset::Paper => Params::PAPER,
         }
     }
@@ -113,7 +148,9 @@ impl Params {
                 self.sigma_i
             ));
         }
-        if self.min_clean > self.max_window * self.max_window {
+        // In the default mode min_clean is an effective count: a target the largest
+        // window cannot reach just means "always grow to max_window".
+        if self.mode == Mode::Paper && self.min_clean > self.max_window * self.max_window {
             return bad(format!(
                 "--min-clean ({}) can never be met in a {}x{} window",
                 self.min_clean, self.max_window, self.max_window
@@ -125,7 +162,7 @@ impl Params {
 
 impl Default for Params {
     fn default() -> Self {
-        Params::PAPER
+        Params::DEFAULT
     }
 }
 
@@ -140,8 +177,9 @@ mod tests {
     }
 
     #[test]
-    fn paper_preset_is_valid() {
+    fn presets_are_valid() {
         Params::PAPER.validate().unwrap();
+        Params::DEFAULT.validate().unwrap();
     }
 
     #[test]

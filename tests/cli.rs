@@ -356,8 +356,18 @@ fn help_shows_every_parameter_and_its_default() {
     ] {
         assert!(text.contains(flag), "{flag} missing from help");
     }
+    let row = |p: &awam::Params| {
+        format!(
+            "--window {} --threshold {} --firefly-k {} --min-clean {} --max-window {} --beta {} --sigma-i {} --kappa {}",
+            p.window, p.threshold, p.firefly_k, p.min_clean, p.max_window, p.beta, p.sigma_i, p.kappa
+        )
+    };
     assert!(
-        text.contains("[paper: 1.5]") && text.contains("[paper: 20]"),
+        text.contains(&format!("default {}", row(&awam::Params::DEFAULT))),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!("paper {}", row(&awam::Params::PAPER))),
         "{text}"
     );
 }

@@ -1,0 +1,55 @@
+//! Branch-free approximations used by the default mode's hot loops, written so that the
+//! compiler can vectorise them and so that they give the same bits on every IEEE-754
+//! machine (plain f32 arithmetic, no library calls, no fused multiply-add).
+
+/// `exp(−t)` for `t ≥ 0` (larger `t` saturate at `exp(−87)`), relative error below 1e-5
+/// over the range (most of it from rounding `t·log₂e`). Negative `t` are treated as 0.
+#[inline(always)]
+pub fn exp_neg(t: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
+    let t = t.clamp(0.0, 87.0);
+    let x = -t * LOG2E;
+    let y = x + ROUND;
+    let xi = y - ROUND;
+    let f = x - xi; // in [-0.5, 0.5]
+                    // y's low mantissa bits hold the integer xi: no float-to-int conversion, which the
+                    // compiler would not vectorise (its saturating semantics need per-lane checks).
+    let i = y.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
+    // 2^f, degree-6 minimax-like Taylor expansion in f·ln2
+    let p = 1.0
+        + f * (std::f32::consts::LN_2
+            + f * (0.240_226_5
+                + f * (0.055_504_11
+                    + f * (0.009_618_129 + f * (0.001_333_355_8 + f * 0.000_154_035_3)))));
+    let scale = f32::from_bits(((i + 127) as u32) << 23);
+    p * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matches_std_exp() {
+        let mut worst: f32 = 0.0;
+        let mut t = 0.0f32;
+        while t < 87.0 {
+            let e = (-t).exp();
+            let rel = ((exp_neg(t) - e) / e).abs();
+            worst = worst.max(rel);
+            t += 0.0137;
+        }
+        assert!(worst < 1e-5, "worst relative error {worst}");
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(exp_neg(-3.0), 1.0);
+        assert!(exp_neg(1e9) > 0.0 && exp_neg(1e9) < 1e-37);
+        // monotone on a fine grid
+        let mut prev = 2.0;
+        for i in 0..100_000 {
+            let v = exp_neg(i as f32 * 1e-3);
+            assert!(v <= prev);
+            prev = v;
+        }
+    }
+}
