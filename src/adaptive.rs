@@ -266,7 +266,7 @@ pub fn firefly_membership(lum: &[f32], width: usize, height: usize, k: f32) -> V
                 let mut dist = v.map(|n| (c - n).abs());
                 sort8(&mut dist);
                 let score = if c > med { dist[1] / spread } else { 0.0 };
-                *m = ((score - k) / (0.5 * k)).clamp(0.0, 1.0);
+                *m = ((score - k) / (0.25 * k)).clamp(0.0, 1.0);
             }
         });
     member
@@ -447,7 +447,12 @@ fn pass_n<const N: usize>(
                 let pc: [&[f32]; N] = std::array::from_fn(|c| input.values[c].row(yi, xi, tw));
                 // the centre, with its own membership in "clean"
                 for x in 0..tw {
-                    let d: f32 = input.z.iter().zip(&gc).map(|(z, g)| (z[row + x] - g[x]).abs()).sum();
+                    let d: f32 = input
+                        .z
+                        .iter()
+                        .zip(&gc)
+                        .map(|(z, g)| (z[row + x] - g[x]).abs())
+                        .sum();
                     let w = exp_neg(d * isig[x] * inv_t);
                     crow[x0 + x] = w;
                     wsum[x] = w;

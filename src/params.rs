@@ -76,7 +76,7 @@ impl Params {
     pub const DEFAULT: Params = Params {
         mode: Mode::Adaptive,
         window: 5,
-        threshold: 8.0,
+        threshold: 7.0,
         firefly_k: 4.0,
         min_clean: 48,
         max_window: 9,

@@ -1,5 +1,5 @@
-//! Golden images: the paper preset's output for every noisy fixture is stored under
-//! `tests/golden/paper/` and compared exactly (every decoded sample bit for bit).
+//! Golden images: the output of each preset for every noisy fixture is stored under
+//! `tests/golden/<preset>/` and compared exactly (every decoded sample bit for bit).
 //! `AWAM_REGENERATE=1 cargo test --test golden` rewrites them on purpose.
 
 mod common;
@@ -40,17 +40,16 @@ fn sample_bits(path: &Path) -> (usize, usize, Vec<Vec<u32>>) {
     (d.image.width, d.image.height, planes)
 }
 
-#[test]
-fn paper_preset_matches_the_goldens() {
+fn check(preset: &str, params: &awam::Params) {
     let regenerate = std::env::var_os("AWAM_REGENERATE").is_some_and(|v| v == "1");
-    let golden_dir = root().join("tests/golden/paper");
+    let golden_dir = root().join("tests/golden").join(preset);
     std::fs::create_dir_all(&golden_dir).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let mut failures = Vec::new();
     for input in noisy_fixtures() {
         let name = input.file_name().unwrap();
         let decoded = io::read(&input, u64::MAX).unwrap();
-        let out = awam::denoise(&decoded.image, &awam::Params::PAPER).unwrap();
+        let out = awam::denoise(&decoded.image, params).unwrap();
         let produced = tmp.path().join(name);
         io::write(&produced, &out.image, Some(&decoded.source)).unwrap();
         let golden = golden_dir.join(name);
@@ -69,6 +68,16 @@ fn paper_preset_matches_the_goldens() {
     }
     assert!(
         failures.is_empty(),
-        "outputs differ from their goldens: {failures:?}"
+        "{preset}: outputs differ from their goldens: {failures:?}"
     );
+}
+
+#[test]
+fn paper_preset_matches_the_goldens() {
+    check("paper", &awam::Params::PAPER);
+}
+
+#[test]
+fn default_preset_matches_the_goldens() {
+    check("default", &awam::Params::DEFAULT);
 }
