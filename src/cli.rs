@@ -7,11 +7,10 @@
 use crate::io::{self, Format};
 use crate::method::Method;
 use crate::params::{Params, Preset};
-use anyhow::{anyhow, Context};
+use anyhow::anyhow;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::Instant;
 
 /// Exit code for a usage error.
 pub const EXIT_USAGE: u8 = 2;
@@ -37,6 +36,38 @@ pub enum Command {
     /// Score images against a reference (MAE, PSNR, SSIM, relMSE), or compare denoising
     /// methods on them as the paper does (--methods).
     Eval(EvalArgs),
+    /// Compare two images (MAE, PSNR, max abs error, differing pixels), with bounds that
+    /// make it exit 1: for golden-image checks.
+    Diff(DiffArgs),
+}
+
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Two EXR files are compared on linear values (PSNR peak 1); otherwise on the 0-255 scale \
+(PNG values as stored, EXR values sRGB-encoded; PSNR peak 255). Alpha is compared too.\n\
+Exit codes: 0 within every bound given, 1 a bound is broken or a file could not be read, 2 usage error."
+)]
+pub struct DiffArgs {
+    /// The image under test.
+    pub a: PathBuf,
+    /// The reference (golden) image.
+    pub b: PathBuf,
+    /// Exit 1 when the mean absolute error is above this.
+    #[arg(long, value_name = "X", allow_hyphen_values = true)]
+    pub max_mae: Option<f64>,
+    /// Exit 1 when the PSNR (dB) is below this.
+    #[arg(long, value_name = "DB", allow_hyphen_values = true)]
+    pub min_psnr: Option<f64>,
+    /// Exit 1 when any sample differs by more than this (0 demands equality).
+    #[arg(long, value_name = "X", allow_hyphen_values = true)]
+    pub max_abs: Option<f64>,
+    /// Write a false-colour map of the per-pixel difference (black where equal; red at
+    /// --max-abs, or at the largest difference) as PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub diff_image: Option<PathBuf>,
+    /// Refuse images whose header declares more pixels than this.
+    #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -49,11 +80,28 @@ pub enum PresetArg {
 
 #[derive(Args, Debug)]
 pub struct DenoiseArgs {
-    /// Input image (.png or .exr).
-    pub input: PathBuf,
-    /// Output image (.png or .exr; the format follows the extension).
-    #[arg(short, long, value_name = "FILE", required_unless_present = "in_place")]
-    pub output: Option<PathBuf>,
+    /// Input images (.png or .exr): files, folders, wildcards ('*.exr') or frame patterns
+    /// (shot.####.exr, shot.%04d.exr).
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<PathBuf>,
+    /// Output image, or for many inputs a template with {dir} {name} {stem} {ext} {frame}
+    /// (e.g. '{dir}/{stem}_dn.{ext}'); the format follows the extension.
+    #[arg(short, long, value_name = "FILE|TEMPLATE")]
+    pub output: Option<String>,
+    /// Write the outputs into this folder (created if missing); with --output, the template
+    /// is relative to it. Without --output the names stay the inputs' names.
+    #[arg(long, value_name = "DIR")]
+    pub out_dir: Option<PathBuf>,
+    /// Frames of the frame pattern(s): 1001-1100, 1001-1100x2, 1,5,9. Each listed frame is
+    /// expected; a missing one fails. Without it, the frames that exist are used.
+    #[arg(long, value_name = "LIST")]
+    pub frames: Option<String>,
+    /// Leave frames whose output already exists alone (to resume a batch).
+    #[arg(long)]
+    pub skip_existing: bool,
+    /// Print one JSON record per frame on stdout.
+    #[arg(long)]
+    pub json: bool,
     /// Denoising method.
     #[arg(long, value_enum, default_value = "awam")]
     pub method: MethodArg,
@@ -61,13 +109,15 @@ pub struct DenoiseArgs {
     pub awam: AwamArgs,
     #[command(flatten)]
     pub baseline: BaselineArgs,
-    /// Write the noise mask (255 where any channel is noisy) as an 8-bit PNG.
-    #[arg(long, value_name = "FILE")]
-    pub mask: Option<PathBuf>,
-    /// Write the firefly mask (255 where any channel is a firefly) as an 8-bit PNG.
-    #[arg(long, value_name = "FILE")]
-    pub firefly_mask: Option<PathBuf>,
-    /// Allow writing over the input (the default output when -o is not given).
+    /// Write the noise mask (255 where a pixel is noisy) as an 8-bit PNG; for many inputs a
+    /// template like --output's.
+    #[arg(long, value_name = "FILE|TEMPLATE")]
+    pub mask: Option<String>,
+    /// Write the firefly mask (255 where a pixel is a firefly) as an 8-bit PNG; for many
+    /// inputs a template like --output's.
+    #[arg(long, value_name = "FILE|TEMPLATE")]
+    pub firefly_mask: Option<String>,
+    /// Allow writing over the inputs (the default output when neither -o nor --out-dir is given).
     #[arg(long)]
     pub in_place: bool,
     /// Refuse images whose header declares more pixels than this.
@@ -76,7 +126,7 @@ pub struct DenoiseArgs {
     /// Worker threads; 0 uses every core. The output is the same for every value.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub threads: usize,
-    /// Do not print the summary line.
+    /// Print only errors: no summary lines, no progress.
     #[arg(short, long)]
     pub quiet: bool,
 }
@@ -377,7 +427,9 @@ pub fn main() -> ExitCode {
         Err(e) => e.exit(),
     };
     let _ = ctrlc::set_handler(|| {
-        io::atomic::remove_pending();
+        // Hold the lock of the temporary files until the process is gone: finished outputs
+        // stay, half-written ones are removed, and no new one can start.
+        let _pending = io::atomic::stop();
         eprintln!("awam: interrupted");
         std::process::exit(i32::from(EXIT_INTERRUPTED));
     });
@@ -405,8 +457,9 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        Command::Denoise(args) => denoise(&args),
+        Command::Denoise(args) => crate::cli_denoise::denoise(&args),
         Command::Eval(args) => crate::cli_eval::eval(&args),
+        Command::Diff(args) => crate::cli_diff::diff(&args),
     }
 }
 
@@ -415,7 +468,7 @@ pub(crate) fn check_format(path: &Path) -> anyhow::Result<Format> {
 }
 
 /// True when `a` and `b` name the same file (b need not exist).
-fn same_file(a: &Path, b: &Path) -> bool {
+pub(crate) fn same_file(a: &Path, b: &Path) -> bool {
     let canon = |p: &Path| -> Option<PathBuf> {
         if let Ok(c) = p.canonicalize() {
             return Some(c);
@@ -440,108 +493,4 @@ pub(crate) fn build_pool(threads: usize) -> anyhow::Result<()> {
                 Err(anyhow!("can't start {threads} threads: {e}"))
             }
         })
-}
-
-fn denoise(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
-    // Everything about the call is checked before any file is read.
-    let method = args.method()?;
-    if method.name() != "awam" && (args.mask.is_some() || args.firefly_mask.is_some()) {
-        return Err(usage("--mask and --firefly-mask need --method awam"));
-    }
-    check_format(&args.input)?;
-    let output = args.output.clone().unwrap_or_else(|| args.input.clone());
-    check_format(&output)?;
-    if same_file(&args.input, &output) && !args.in_place {
-        return Err(usage(format!(
-            "{} would overwrite the input: pass --in-place to allow it",
-            output.display()
-        )));
-    }
-    for mask in [&args.mask, &args.firefly_mask].into_iter().flatten() {
-        if check_format(mask)? != Format::Png {
-            return Err(usage(format!(
-                "{}: masks are written as PNG, use a .png name",
-                mask.display()
-            )));
-        }
-        if same_file(mask, &args.input) || same_file(mask, &output) {
-            return Err(usage(format!(
-                "{}: a mask can't be written over the input or the output",
-                mask.display()
-            )));
-        }
-    }
-    build_pool(args.threads)?;
-
-    let start = Instant::now();
-    let input = &args.input;
-    let decoded = io::read(input, args.max_pixels)
-        .with_context(|| format!("can't read {}", input.display()))?;
-    let result = match method {
-        Method::Awam(params) => crate::denoise(&decoded.image, &params)?,
-        baseline => {
-            let image = baseline.apply(&decoded.image)?;
-            let report = crate::Report {
-                width: image.width,
-                height: image.height,
-                ..Default::default()
-            };
-            crate::Denoised {
-                image,
-                noisy_mask: Vec::new(),
-                firefly_mask: Vec::new(),
-                report,
-            }
-        }
-    };
-    io::write(&output, &result.image, Some(&decoded.source))
-        .with_context(|| format!("can't write {}", output.display()))?;
-    if let Some(m) = &args.mask {
-        io::write_mask(
-            m,
-            result.image.width,
-            result.image.height,
-            &result.noisy_mask,
-        )
-        .with_context(|| format!("can't write {}", m.display()))?;
-    }
-    if let Some(m) = &args.firefly_mask {
-        io::write_mask(
-            m,
-            result.image.width,
-            result.image.height,
-            &result.firefly_mask,
-        )
-        .with_context(|| format!("can't write {}", m.display()))?;
-    }
-    if !args.quiet && method.name() != "awam" {
-        eprintln!(
-            "awam: {} -> {}: {}x{} {}, {} ({}), {:.2} s",
-            input.display(),
-            output.display(),
-            result.image.width,
-            result.image.height,
-            decoded.image.layout_name(),
-            method.name(),
-            method.describe(),
-            start.elapsed().as_secs_f64()
-        );
-    } else if !args.quiet {
-        let r = &result.report;
-        eprintln!(
-            "awam: {} -> {}: {}x{} {}, noisy {:.1}% ({} px), fireflies {}, non-finite {}, negative {}, {:.2} s",
-            input.display(),
-            output.display(),
-            r.width,
-            r.height,
-            decoded.image.layout_name(),
-            r.noisy_percent(),
-            r.noisy_pixels,
-            r.firefly_pixels,
-            r.non_finite,
-            r.negative,
-            start.elapsed().as_secs_f64()
-        );
-    }
-    Ok(ExitCode::SUCCESS)
 }

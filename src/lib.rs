@@ -12,7 +12,10 @@
 pub mod adaptive;
 pub mod aggregate;
 pub mod baselines;
+pub mod batch;
 pub mod cli;
+pub mod cli_denoise;
+pub mod cli_diff;
 pub mod cli_eval;
 pub mod color;
 pub mod denoise;

@@ -159,9 +159,14 @@ fn bad_files_give_one_line_and_exit_1() {
     }
     assert_read_error(&write("garbled.exr", &garbled), "");
 
+    // a folder is a batch of the images inside it; one without any is a usage error
     let dir = d.path().join("dir.png");
     fs::create_dir(&dir).unwrap();
-    assert_read_error(&dir, "");
+    let err = expect_code(
+        &awam(&[&"denoise", &dir, &"--out-dir", &d.path().join("out")]),
+        2,
+    );
+    assert!(err.contains("holds no .png or .exr"), "{err}");
 }
 
 #[test]

@@ -7,11 +7,14 @@ use crate::error::Result;
 use std::fs::{self, File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard};
 
+/// Temporary files being written. A temporary file is created only while this lock is
+/// held, so an interrupt that holds it sees every file that exists.
 static PENDING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 static COUNTER: AtomicU64 = AtomicU64::new(0);
+static STOPPED: AtomicBool = AtomicBool::new(false);
 
 /// The temporary name used while writing `path`: hidden, in the same folder, unique per
 /// process and call, ending in `.awam-tmp`.
@@ -62,12 +65,16 @@ pub fn write_with(
     result
 }
 
-/// Removes every temporary file still being written (for an interrupt handler).
-pub fn remove_pending() {
+/// For an interrupt handler: stops new writes, removes every temporary file still being
+/// written and returns the lock, to be held until the process exits, so that no new
+/// temporary file can appear.
+pub fn stop() -> MutexGuard<'static, Vec<PathBuf>> {
+    STOPPED.store(true, Ordering::SeqCst);
     let pending = PENDING.lock().unwrap_or_else(|e| e.into_inner());
     for p in pending.iter() {
         let _ = fs::remove_file(p);
     }
+    pending
 }
 
 #[cfg(test)]

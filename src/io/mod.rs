@@ -149,6 +149,28 @@ pub fn write(path: &Path, image: &Image, source: Option<&Source>) -> Result<()> 
     }
 }
 
+/// The width and height a file's header declares, without decoding its pixels.
+pub fn dimensions(path: &Path) -> Result<(usize, usize)> {
+    match Format::from_path(path)? {
+        Format::Png => {
+            let decoder =
+                image::codecs::png::PngDecoder::new(std::io::BufReader::new(File::open(path)?))
+                    .map_err(|e| Error::Decode(e.to_string()))?;
+            let (w, h) = image::ImageDecoder::dimensions(&decoder);
+            Ok((w as usize, h as usize))
+        }
+        Format::Exr => {
+            let meta = ::exr::meta::MetaData::read_from_file(path, false)
+                .map_err(|e| Error::Decode(e.to_string()))?;
+            let h = meta
+                .headers
+                .first()
+                .ok_or_else(|| Error::Decode("no header".into()))?;
+            Ok((h.layer_size.0, h.layer_size.1))
+        }
+    }
+}
+
 /// Writes a one-byte-per-pixel mask as an 8-bit gray PNG, atomically.
 pub fn write_mask(path: &Path, width: usize, height: usize, mask: &[u8]) -> Result<()> {
     png::write_gray8(path, width, height, mask)
