@@ -129,58 +129,6 @@ fn box_mean(plane: &[f32], width: usize, height: usize, r: usize) -> Vec<f32> {
     out
 }
 
-/// 3×3 median of a plane (borders replicated), with the 19-exchange min/max network of
-/// Paeth (Graphics Gems, "median of nine"), which the compiler vectorises across a row.
-pub fn median3x3(plane: &[f32], width: usize, height: usize) -> Vec<f32> {
-    let mut out = vec![0f32; plane.len()];
-    let pad = Padded::new_replicated(plane, width, height, 1);
-    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        let yi = y as isize;
-        let r: [&[f32]; 9] = [
-            pad.row(yi - 1, -1, width),
-            pad.row(yi - 1, 0, width),
-            pad.row(yi - 1, 1, width),
-            pad.row(yi, -1, width),
-            pad.row(yi, 0, width),
-            pad.row(yi, 1, width),
-            pad.row(yi + 1, -1, width),
-            pad.row(yi + 1, 0, width),
-            pad.row(yi + 1, 1, width),
-        ];
-        for (x, o) in row.iter_mut().enumerate() {
-            let mut p = [
-                r[0][x], r[1][x], r[2][x], r[3][x], r[4][x], r[5][x], r[6][x], r[7][x], r[8][x],
-            ];
-            let mut s = |a: usize, b: usize| {
-                let (lo, hi) = (p[a].min(p[b]), p[a].max(p[b]));
-                p[a] = lo;
-                p[b] = hi;
-            };
-            s(1, 2);
-            s(4, 5);
-            s(7, 8);
-            s(0, 1);
-            s(3, 4);
-            s(6, 7);
-            s(1, 2);
-            s(4, 5);
-            s(7, 8);
-            s(0, 3);
-            s(5, 8);
-            s(4, 7);
-            s(3, 6);
-            s(1, 4);
-            s(2, 5);
-            s(4, 7);
-            s(4, 2);
-            s(6, 4);
-            s(4, 2);
-            *o = p[4];
-        }
-    });
-    out
-}
-
 /// Median of up to 8 values (mean of the middle two for an even count).
 fn median_small(v: &mut [f32]) -> f32 {
     v.sort_unstable_by(f32::total_cmp);
@@ -701,15 +649,7 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
         .iter()
         .map(|&m| if m >= 0.5 { 255 } else { 0 })
         .collect();
-    let count = |m: &[u8]| m.iter().filter(|&&b| b != 0).count();
-    let report = Report {
-        width: w,
-        height: h,
-        noisy_pixels: count(&noisy_mask),
-        firefly_pixels: count(&firefly_mask),
-        non_finite: counts.non_finite,
-        negative: counts.negative,
-    };
+    let report = Report::from_masks(w, h, &noisy_mask, &firefly_mask, counts);
     if input.transfer == Transfer::Srgb255 {
         map_planes(&mut out, |v| 255.0 * crate::color::linear_to_srgb(v));
     }
@@ -723,30 +663,4 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
         firefly_mask,
         report,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn median3x3_matches_sorting() {
-        let (w, h) = (13, 9);
-        let p: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 97) as f32).collect();
-        let m = median3x3(&p, w, h);
-        for y in 0..h {
-            for x in 0..w {
-                let mut v = Vec::new();
-                for dy in -1i32..=1 {
-                    for dx in -1i32..=1 {
-                        let yy = (y as i32 + dy).clamp(0, h as i32 - 1) as usize;
-                        let xx = (x as i32 + dx).clamp(0, w as i32 - 1) as usize;
-                        v.push(p[yy * w + xx]);
-                    }
-                }
-                v.sort_by(f32::total_cmp);
-                assert_eq!(m[y * w + x], v[4], "{x},{y}");
-            }
-        }
-    }
 }

@@ -467,6 +467,21 @@ pub(crate) fn check_format(path: &Path) -> anyhow::Result<Format> {
     Format::from_path(path).map_err(|e| usage(e.to_string()))
 }
 
+/// A JSON string literal.
+pub(crate) fn json_str(v: &str) -> String {
+    let mut s = String::from("\"");
+    for ch in v.chars() {
+        match ch {
+            '"' => s.push_str("\\\""),
+            '\\' => s.push_str("\\\\"),
+            c if (c as u32) < 0x20 => s.push_str(&format!("\\u{:04x}", c as u32)),
+            c => s.push(c),
+        }
+    }
+    s.push('"');
+    s
+}
+
 /// True when `a` and `b` name the same file (b need not exist).
 pub(crate) fn same_file(a: &Path, b: &Path) -> bool {
     let canon = |p: &Path| -> Option<PathBuf> {
@@ -493,4 +508,20 @@ pub(crate) fn build_pool(threads: usize) -> anyhow::Result<()> {
                 Err(anyhow!("can't start {threads} threads: {e}"))
             }
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_strings_are_escaped() {
+        assert_eq!(json_str(r#"a "b" \c"#), r#""a \"b\" \\c""#);
+        assert_eq!(json_str("line\nnext\u{1}"), "\"line\\u000anext\\u0001\"");
+    }
+
+    #[test]
+    fn help_texts_are_consistent() {
+        command().debug_assert();
+    }
 }

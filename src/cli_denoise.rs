@@ -5,7 +5,7 @@
 //! on; the exit code says whether any failed.
 
 use crate::batch::{self, Item};
-use crate::cli::{build_pool, check_format, same_file, usage, DenoiseArgs};
+use crate::cli::{build_pool, check_format, json_str, same_file, usage, DenoiseArgs};
 use crate::io::{self, Format};
 use crate::method::Method;
 use anyhow::Context;
@@ -197,20 +197,6 @@ fn run_job(job: &Job, method: &Method, args: &DenoiseArgs) -> Status {
         },
         Err(e) => Status::Failed(format!("{e:#}")),
     }
-}
-
-fn json_str(v: &str) -> String {
-    let mut s = String::from("\"");
-    for ch in v.chars() {
-        match ch {
-            '"' => s.push_str("\\\""),
-            '\\' => s.push_str("\\\\"),
-            c if (c as u32) < 0x20 => s.push_str(&format!("\\u{:04x}", c as u32)),
-            c => s.push(c),
-        }
-    }
-    s.push('"');
-    s
 }
 
 /// The JSON record of one frame.

@@ -2,7 +2,7 @@
 //! printing lives here; the work is in [`crate::eval`], [`crate::metrics`] and
 //! [`crate::report`].
 
-use crate::cli::{build_pool, check_format, usage, EvalArgs};
+use crate::cli::{build_pool, check_format, json_str, usage, EvalArgs};
 use crate::eval::{all_methods, compare, spp_of, Cell};
 use crate::io::{self, Format};
 use crate::method::{Method, NAMES};
@@ -310,22 +310,6 @@ fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
             let _ = writeln!(s, "  {:10} {}", c.method, c.params);
         }
     }
-    s
-}
-
-fn json_str(v: &str) -> String {
-    let mut s = String::from("\"");
-    for ch in v.chars() {
-        match ch {
-            '"' => s.push_str("\\\""),
-            '\\' => s.push_str("\\\\"),
-            c if (c as u32) < 0x20 => {
-                let _ = write!(s, "\\u{:04x}", c as u32);
-            }
-            c => s.push(c),
-        }
-    }
-    s.push('"');
     s
 }
 

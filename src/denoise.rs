@@ -27,6 +27,25 @@ pub struct Report {
 }
 
 impl Report {
+    /// The report of a run from its 0/255 masks and the hygiene counts.
+    pub fn from_masks(
+        width: usize,
+        height: usize,
+        noisy_mask: &[u8],
+        firefly_mask: &[u8],
+        counts: Counts,
+    ) -> Report {
+        let count = |m: &[u8]| m.iter().filter(|&&b| b != 0).count();
+        Report {
+            width,
+            height,
+            noisy_pixels: count(noisy_mask),
+            firefly_pixels: count(firefly_mask),
+            non_finite: counts.non_finite,
+            negative: counts.negative,
+        }
+    }
+
     /// Share of noisy pixels, in percent.
     pub fn noisy_percent(&self) -> f64 {
         let n = self.width * self.height;
@@ -90,15 +109,7 @@ pub fn denoise(input: &Image, params: &Params) -> Result<Denoised> {
         filter::reconstruct(&a1, &channel_mask, w, h, params, &mut out);
         color.push(out);
     }
-    let count = |m: &[u8]| m.iter().filter(|&&b| b != 0).count();
-    let report = Report {
-        width: w,
-        height: h,
-        noisy_pixels: count(&noisy_mask),
-        firefly_pixels: count(&firefly_mask),
-        non_finite: counts.non_finite,
-        negative: counts.negative,
-    };
+    let report = Report::from_masks(w, h, &noisy_mask, &firefly_mask, counts);
     let image = Image {
         color,
         ..input.clone_without_color()

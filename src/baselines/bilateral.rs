@@ -3,7 +3,7 @@
 //! colour weight `exp(−Δ²/2σ_c²)` with Δ the sum of the absolute channel differences
 //! (L1 over the colour channels, as OpenCV does for 3-channel images), borders mirrored.
 
-use super::{padded, reflect101};
+use super::{deinterleave, padded, reflect101};
 use rayon::prelude::*;
 
 /// Filters all colour planes jointly.
@@ -40,7 +40,6 @@ pub fn bilateral(
     let pw = width + 2 * pad;
     let gc = -0.5 / (sigma_color * sigma_color);
     let nc = planes.len();
-    let mut out: Vec<Vec<f32>> = vec![vec![0.0; width * height]; nc];
     let mut rows: Vec<Vec<f32>> = vec![Vec::new(); height];
     rows.par_iter_mut().enumerate().for_each(|(y, row)| {
         row.resize(width * nc, 0.0);
@@ -66,14 +65,7 @@ pub fn bilateral(
             }
         }
     });
-    for (y, row) in rows.iter().enumerate() {
-        for x in 0..width {
-            for (c, o) in out.iter_mut().enumerate() {
-                o[y * width + x] = row[x * nc + c];
-            }
-        }
-    }
-    out
+    deinterleave(&rows, width, nc)
 }
 
 #[cfg(test)]

@@ -53,6 +53,19 @@ pub fn padded(
     out
 }
 
+/// Splits rows of interleaved samples (`rows[y][x * nc + c]`) into `nc` planes.
+pub fn deinterleave(rows: &[Vec<f32>], width: usize, nc: usize) -> Vec<Vec<f32>> {
+    let mut out = vec![vec![0f32; width * rows.len()]; nc];
+    for (y, row) in rows.iter().enumerate() {
+        for x in 0..width {
+            for (c, o) in out.iter_mut().enumerate() {
+                o[y * width + x] = row[x * nc + c];
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,7 +7,7 @@
 //! hColor, this works on the colour channels jointly with one h; the tuned best results are
 //! comparable, the h values are not interchangeable.
 
-use super::{padded, reflect101};
+use super::{deinterleave, padded, reflect101};
 use rayon::prelude::*;
 
 /// OpenCV's weight threshold: smaller weights count as 0.
@@ -74,15 +74,7 @@ pub fn nlmeans(
             .map(|i| (acc[i] / wsum[i / nc]) as f32)
             .collect();
     });
-    let mut out = vec![vec![0f32; width * height]; nc];
-    for (y, row) in rows.iter().enumerate() {
-        for x in 0..width {
-            for (c, o) in out.iter_mut().enumerate() {
-                o[y * width + x] = row[x * nc + c];
-            }
-        }
-    }
-    out
+    deinterleave(&rows, width, nc)
 }
 
 #[cfg(test)]
