@@ -24,6 +24,8 @@ const LARGE_FRAME: usize = 2_000_000;
 struct Job {
     item: Item,
     output: PathBuf,
+    /// The output's folder may be created (it came from --out-dir or a template).
+    create_dir: bool,
     mask: Option<PathBuf>,
     firefly_mask: Option<PathBuf>,
 }
@@ -77,7 +79,14 @@ fn plan(args: &DenoiseArgs) -> anyhow::Result<Vec<Job>> {
             }
         }
     }
+    if args.in_place && args.skip_existing {
+        return Err(usage(
+            "--skip-existing with --in-place would skip every frame",
+        ));
+    }
     let out_dir = args.out_dir.as_deref();
+    let create_dir =
+        out_dir.is_some() || args.output.as_deref().is_some_and(|o| templated(o, many));
     let mut jobs = Vec::with_capacity(items.len());
     let mut seen = HashSet::new();
     for item in items {
@@ -136,6 +145,7 @@ fn plan(args: &DenoiseArgs) -> anyhow::Result<Vec<Job>> {
         jobs.push(Job {
             item,
             output,
+            create_dir,
             mask,
             firefly_mask,
         });
@@ -169,10 +179,15 @@ fn run_job(job: &Job, method: &Method, args: &DenoiseArgs) -> Status {
                 }
             }
         };
-        if let Some(dir) = job.output.parent().filter(|d| !d.as_os_str().is_empty()) {
-            if args.out_dir.is_some() {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("can't create {}", dir.display()))?;
+        if job.create_dir {
+            for p in std::iter::once(&job.output)
+                .chain(job.mask.iter())
+                .chain(job.firefly_mask.iter())
+            {
+                if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(dir)
+                        .with_context(|| format!("can't create {}", dir.display()))?;
+                }
             }
         }
         io::write(&job.output, &result.image, Some(&decoded.source))

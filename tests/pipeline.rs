@@ -74,6 +74,21 @@ fn folder_to_out_dir_and_template_outputs() {
         0,
     );
     assert_eq!(listing(&exr), vec!["f1.exr", "f2.exr"]);
+    // a template's folders are created, masks follow templates too
+    let o = d.path().join("deep");
+    expect_code(
+        &awam(&[
+            &"denoise",
+            &src,
+            &"--output",
+            &format!("{}/{{stem}}/out.{{ext}}", o.display()),
+            &"--mask",
+            &format!("{}/{{stem}}/mask.png", o.display()),
+            &"-q",
+        ]),
+        0,
+    );
+    assert_eq!(listing(&o.join("f3")), vec!["mask.png", "out.png"]);
 }
 
 #[test]
@@ -166,6 +181,17 @@ fn batch_usage_errors() {
     );
     assert!(e.contains("template"), "{e}");
     expect_code(&awam(&[&"denoise", &files[0], &files[1]]), 2);
+    let e = expect_code(
+        &awam(&[
+            &"denoise",
+            &files[0],
+            &files[1],
+            &"--in-place",
+            &"--skip-existing",
+        ]),
+        2,
+    );
+    assert!(e.contains("--skip-existing"), "{e}");
     assert!(!d.path().join("o").exists());
 }
 
