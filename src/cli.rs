@@ -30,8 +30,8 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Denoise one image: statistical noise detection, firefly replacement and
-    /// weighted power-mean reconstruction over an adaptive window.
+    /// Denoise images, one frame or a batch: statistical noise detection, firefly
+    /// replacement and weighted power-mean reconstruction over an adaptive window.
     Denoise(DenoiseArgs),
     /// Score images against a reference (MAE, PSNR, SSIM, relMSE), or compare denoising
     /// methods on them as the paper does (--methods).
@@ -408,7 +408,8 @@ pub fn preset_table() -> String {
     };
     format!(
         "Parameters not given on the command line come from the preset:\n{}{}\
-         Exit codes: 0 done, 1 a file could not be read or written, 2 usage error, 130 interrupted.",
+         Exit codes: 0 done, 1 a file could not be read or written (in a batch: some frame failed), \
+         2 usage error, 130 interrupted.",
         row("default", &Params::DEFAULT),
         row("paper", &Params::PAPER)
     )
