@@ -118,13 +118,15 @@ fn box_mean(plane: &[f32], width: usize, height: usize, r: usize) -> Vec<f32> {
     let mut out = vec![0f32; plane.len()];
     out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let (a, b) = (y.saturating_sub(r), (y + r + 1).min(height));
-        for (x, o) in row.iter_mut().enumerate() {
-            let mut s = 0f32;
-            for yy in a..b {
-                s += tmp[yy * width + x];
+        // rows added in order, so each sum is the same as a per-pixel loop over a..b
+        row.copy_from_slice(&tmp[a * width..(a + 1) * width]);
+        for yy in a + 1..b {
+            for (o, t) in row.iter_mut().zip(&tmp[yy * width..(yy + 1) * width]) {
+                *o += t;
             }
-            *o = s / (b - a) as f32;
         }
+        let n = (b - a) as f32;
+        row.iter_mut().for_each(|o| *o /= n);
     });
     out
 }
@@ -527,28 +529,37 @@ impl<const N: usize> Accum<'_, N> {
 /// noise; Monte Carlo noise raises all four.
 fn noise_level(z: &[Vec<f32>], width: usize, height: usize) -> Vec<f32> {
     let nc = z.len() as f32;
+    let pads: Vec<Padded> = z
+        .iter()
+        .map(|p| Padded::new_replicated(p, width, height, 1))
+        .collect();
+    // (dy, dx) of one end of each direction; the other end is the mirror image
+    const DIRS: [(isize, isize); 4] = [(0, -1), (-1, 0), (-1, -1), (-1, 1)];
     let mut e2 = vec![0f32; width * height];
-    e2.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        let (ya, yb) = (y.saturating_sub(1), (y + 1).min(height - 1));
-        for (x, o) in row.iter_mut().enumerate() {
-            let (xa, xb) = (x.saturating_sub(1), (x + 1).min(width - 1));
-            let mut best = f32::INFINITY;
-            for (i, j) in [
-                ((y, xa), (y, xb)),
-                ((ya, x), (yb, x)),
-                ((ya, xa), (yb, xb)),
-                ((ya, xb), (yb, xa)),
-            ] {
-                let mut e = 0f32;
-                for p in z {
-                    let d = p[y * width + x] - 0.5 * (p[i.0 * width + i.1] + p[j.0 * width + j.1]);
-                    e += d * d;
+    e2.par_chunks_mut(width).enumerate().for_each_init(
+        || vec![0f32; 4 * width],
+        |acc, (y, row)| {
+            let yi = y as isize;
+            acc.iter_mut().for_each(|v| *v = 0.0);
+            for pad in &pads {
+                let c = pad.row(yi, 0, width);
+                for (k, &(dy, dx)) in DIRS.iter().enumerate() {
+                    let (a, b) = (pad.row(yi + dy, dx, width), pad.row(yi - dy, -dx, width));
+                    for (x, e) in acc[k * width..(k + 1) * width].iter_mut().enumerate() {
+                        let d = c[x] - 0.5 * (a[x] + b[x]);
+                        *e += d * d;
+                    }
                 }
-                best = best.min(e);
             }
-            *o = best / nc;
-        }
-    });
+            for (x, o) in row.iter_mut().enumerate() {
+                let best = acc[x]
+                    .min(acc[width + x])
+                    .min(acc[2 * width + x])
+                    .min(acc[3 * width + x]);
+                *o = best / nc;
+            }
+        },
+    );
     let mut level = box_mean(&e2, width, height, 3);
     level
         .par_iter_mut()
@@ -591,22 +602,38 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
     p.validate()?;
     let (w, h) = (input.width, input.height);
     let n = w * h;
-    let mut lin: Vec<Vec<f32>> = input.color.clone();
-    if input.transfer == Transfer::Srgb255 {
-        map_planes(&mut lin, |v| crate::color::srgb_to_linear(v / 255.0));
-    }
+    // Linear values (PNG decoded, which can hold neither NaN nor negatives; EXR cleaned).
     let mut counts = Counts::default();
-    for plane in lin.iter_mut() {
-        let mut out = vec![0f32; n];
-        counts += sanitize(plane, w, h, 3, &mut out);
-        *plane = out;
-    }
+    let mut lin: Vec<Vec<f32>> = input
+        .color
+        .iter()
+        .map(|plane| match input.transfer {
+            Transfer::Srgb255 => plane
+                .par_iter()
+                .map(|&v| crate::color::srgb_to_linear(v / 255.0))
+                .collect(),
+            Transfer::Linear => {
+                let mut out = vec![0f32; n];
+                counts += sanitize(plane, w, h, 3, &mut out);
+                out
+            }
+        })
+        .collect();
     // Exposure: a power of two, so that the division is exact and 2^k·input gives the same
     // work bit for bit.
     let s = exposure_scale(&lin);
-    map_planes(&mut lin, |v| v / s);
-    let mut z = lin.clone();
-    map_planes(&mut z, f32::sqrt);
+    let mut z: Vec<Vec<f32>> = Vec::with_capacity(lin.len());
+    for plane in lin.iter_mut() {
+        let mut zp = vec![0f32; n];
+        plane
+            .par_iter_mut()
+            .zip(zp.par_iter_mut())
+            .for_each(|(v, z)| {
+                *v /= s;
+                *z = v.sqrt();
+            });
+        z.push(zp);
+    }
     let firefly = replace_fireflies(&mut lin, &mut z, w, h, p.firefly_k as f32);
 
     let sigma = noise_level(&z, w, h);
