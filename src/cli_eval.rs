@@ -208,6 +208,15 @@ fn write_montage(
     Ok(())
 }
 
+/// The input's name and spp, padded, that start every table row.
+fn row_label(r: &Row, width: usize) -> String {
+    format!(
+        "{:width$}  {:>5}",
+        name_of(&r.input),
+        r.spp.map_or("-".into(), |v| v.to_string())
+    )
+}
+
 fn score_table(rows: &[Row]) -> String {
     let width = rows
         .iter()
@@ -258,12 +267,7 @@ fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
     }
     s.push('\n');
     for r in rows {
-        let _ = write!(
-            s,
-            "{:width$}  {:>5}",
-            name_of(&r.input),
-            r.spp.map_or("-".into(), |v| v.to_string())
-        );
+        s.push_str(&row_label(r, width));
         let best = r
             .cells
             .iter()
@@ -292,12 +296,7 @@ fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
     }
     s.push('\n');
     for r in rows {
-        let _ = write!(
-            s,
-            "{:width$}  {:>5}",
-            name_of(&r.input),
-            r.spp.map_or("-".into(), |v| v.to_string())
-        );
+        s.push_str(&row_label(r, width));
         for c in r.cells.iter().skip(1) {
             let _ = write!(s, "  {:>10.3}", c.seconds);
         }
