@@ -217,13 +217,17 @@ fn row_label(r: &Row, width: usize) -> String {
     )
 }
 
-fn score_table(rows: &[Row]) -> String {
-    let width = rows
-        .iter()
+/// Width of the input-name column: the longest name, at least the header's.
+fn name_width(rows: &[Row]) -> usize {
+    rows.iter()
         .map(|r| name_of(&r.input).len())
         .max()
         .unwrap_or(5)
-        .max(5);
+        .max(5)
+}
+
+fn score_table(rows: &[Row]) -> String {
+    let width = name_width(rows);
     let mut s = format!(
         "{:width$}  {:>5}  {:>8}  {:>8}  {:>7}  {:>9}\n",
         "input", "spp", "MAE", "PSNR", "SSIM", "relMSE"
@@ -232,9 +236,8 @@ fn score_table(rows: &[Row]) -> String {
         let c = &r.cells[0].scores;
         let _ = writeln!(
             s,
-            "{:width$}  {:>5}  {:>8.3}  {:>8}  {:>7.4}  {:>9}",
-            name_of(&r.input),
-            r.spp.map_or("-".into(), |v| v.to_string()),
+            "{}  {:>8.3}  {:>8}  {:>7.4}  {:>9}",
+            row_label(r, width),
             c.mae,
             fmt_psnr(c.psnr),
             c.ssim,
@@ -245,12 +248,7 @@ fn score_table(rows: &[Row]) -> String {
 }
 
 fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
-    let width = rows
-        .iter()
-        .map(|r| name_of(&r.input).len())
-        .max()
-        .unwrap_or(5)
-        .max(5);
+    let width = name_width(rows);
     let names: Vec<String> = rows[0].cells.iter().map(|c| c.method.clone()).collect();
     let mut s = format!(
         "PSNR (dB) / MAE against {}{}\n",
