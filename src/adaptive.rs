@@ -33,8 +33,6 @@ const NOISE_FLOOR: f32 = 1e-4;
 const FIREFLY_RELATIVE_SPREAD: f32 = 0.15;
 /// The first pass uses a fixed window of this side; only the second grows.
 const FIRST_PASS_WINDOW: usize = 5;
-/// Columns per tile in the filtering passes, so that a tile's rows stay in L1 cache.
-const TILE: usize = 256;
 
 /// The power of two nearest below the mean of all samples (1 for a black image).
 ///
@@ -59,55 +57,78 @@ pub fn exposure_scale(planes: &[Vec<f32>]) -> f32 {
     let e = mean.log2().floor().clamp(-120.0, 120.0) as i32;
     2f32.powi(e)
 }
-
-/// A plane with a border of `pad` pixels on every side.
+/// A plane with a border of `pad` pixels on every side, and [`MAX_LANES`] more columns on
+/// the right so that a group of lanes may run past the last column.
 struct Padded {
     data: Vec<f32>,
+    width: usize,
+    height: usize,
     stride: usize,
     pad: usize,
 }
 
 impl Padded {
-    fn new(plane: &[f32], width: usize, height: usize, pad: usize, fill: f32) -> Padded {
-        let stride = width + 2 * pad;
-        let mut data = vec![fill; stride * (height + 2 * pad)];
-        data.par_chunks_mut(stride)
-            .enumerate()
-            .skip(pad)
-            .take(height)
-            .for_each(|(y, row)| {
-                row[pad..pad + width]
-                    .copy_from_slice(&plane[(y - pad) * width..(y - pad + 1) * width]);
-            });
-        Padded { data, stride, pad }
-    }
-
-    /// A padded copy whose border repeats the nearest edge sample.
-    fn new_replicated(plane: &[f32], width: usize, height: usize, pad: usize) -> Padded {
-        let stride = width + 2 * pad;
-        let mut data = Vec::with_capacity(stride * (height + 2 * pad));
-        for y in 0..height + 2 * pad {
-            let sy = (y as isize - pad as isize).clamp(0, height as isize - 1) as usize;
-            for x in 0..stride {
-                let sx = (x as isize - pad as isize).clamp(0, width as isize - 1) as usize;
-                data.push(plane[sy * width + sx]);
-            }
+    /// A zero plane.
+    fn zeros(width: usize, height: usize, pad: usize) -> Padded {
+        let stride = width + 2 * pad + MAX_LANES;
+        Padded {
+            data: vec![0f32; stride * (height + 2 * pad)],
+            width,
+            height,
+            stride,
+            pad,
         }
-        Padded { data, stride, pad }
     }
 
-    /// The `width` samples of row `y` starting at column `x` (both may be negative, down to −pad).
-    #[inline]
-    fn row(&self, y: isize, x: isize, width: usize) -> &[f32] {
-        let start =
-            ((y + self.pad as isize) as usize) * self.stride + (x + self.pad as isize) as usize;
-        &self.data[start..start + width]
+    /// `f` of every sample of `plane`, with a zero border.
+    fn map(
+        plane: &[f32],
+        width: usize,
+        height: usize,
+        pad: usize,
+        f: impl Fn(f32) -> f32 + Sync,
+    ) -> Padded {
+        let mut p = Padded::zeros(width, height, pad);
+        p.rows_mut()
+            .into_par_iter()
+            .zip(plane.par_chunks_exact(width))
+            .for_each(|(o, s)| o.iter_mut().zip(s).for_each(|(o, &v)| *o = f(v)));
+        p
+    }
+
+    /// The image's rows, for writing.
+    fn rows_mut(&mut self) -> Vec<&mut [f32]> {
+        let (pad, width) = (self.pad, self.width);
+        self.data
+            .chunks_exact_mut(self.stride)
+            .skip(pad)
+            .take(self.height)
+            .map(|r| &mut r[pad..pad + width])
+            .collect()
     }
 }
 
-/// `(Σ over the (2r+1)² window cut to the image) / count`, separably.
-fn box_mean(plane: &[f32], width: usize, height: usize, r: usize) -> Vec<f32> {
-    let mut tmp = vec![0f32; plane.len()];
+/// Row `y` of `plane` with its end samples repeated once on either side, into `out`
+/// (`width + 2` long); `y` is clamped to the image.
+fn replicated_row(plane: &[f32], width: usize, height: usize, y: isize, out: &mut [f32]) {
+    let y = y.clamp(0, height as isize - 1) as usize;
+    let src = &plane[y * width..(y + 1) * width];
+    out[0] = src[0];
+    out[1..=width].copy_from_slice(src);
+    out[width + 1] = src[width - 1];
+}
+
+/// `f((Σ over the (2r+1)² window cut to the image) / count)` of `plane`, separably, into
+/// the rows `out`; `tmp` is scratch of the plane's size.
+fn box_mean_into(
+    plane: &[f32],
+    width: usize,
+    height: usize,
+    r: usize,
+    tmp: &mut [f32],
+    out: Vec<&mut [f32]>,
+    f: impl Fn(f32) -> f32 + Sync,
+) {
     tmp.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let src = &plane[y * width..(y + 1) * width];
         for (x, o) in row.iter_mut().enumerate() {
@@ -115,8 +136,8 @@ fn box_mean(plane: &[f32], width: usize, height: usize, r: usize) -> Vec<f32> {
             *o = src[a..b].iter().sum::<f32>() / (b - a) as f32;
         }
     });
-    let mut out = vec![0f32; plane.len()];
-    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+    let tmp = &*tmp;
+    out.into_par_iter().enumerate().for_each(|(y, row)| {
         let (a, b) = (y.saturating_sub(r), (y + r + 1).min(height));
         // rows added in order, so each sum is the same as a per-pixel loop over a..b
         row.copy_from_slice(&tmp[a * width..(a + 1) * width]);
@@ -126,9 +147,8 @@ fn box_mean(plane: &[f32], width: usize, height: usize, r: usize) -> Vec<f32> {
             }
         }
         let n = (b - a) as f32;
-        row.iter_mut().for_each(|o| *o /= n);
+        row.iter_mut().for_each(|o| *o = f(*o / n));
     });
-    out
 }
 
 /// Median of up to 8 values (mean of the middle two for an even count).
@@ -172,78 +192,109 @@ fn sort8(p: &mut [f32; 8]) {
     s(5, 6);
 }
 
-/// The membership of each pixel in "firefly", from its luminance `lum` (in z) and its eight
-/// neighbours (borders replicated), leave-one-out so that the firefly does not inflate the
-/// spread it is judged by: `r = d₂ / max(1.4826 MAD, 0.15 c)`, where d₂ is the distance
-/// from the centre c to the second-nearest neighbour value and MAD the neighbours' median
-/// absolute deviation, for a centre above the neighbours' median (else 0). The relative
-/// floor keeps the edges of very bright objects (lights), where the MAD of a mostly dark
-/// neighbourhood is tiny, from counting as fireflies. The membership rises from 0 at
-/// r = K to 1 at r = 1.5 K.
-pub fn firefly_membership(lum: &[f32], width: usize, height: usize, k: f32) -> Vec<f32> {
-    let pad = Padded::new_replicated(lum, width, height, 1);
-    let mut member = vec![0f32; lum.len()];
-    member
-        .par_chunks_mut(width)
-        .enumerate()
-        .for_each(|(y, row)| {
-            let yi = y as isize;
-            let r: [&[f32]; 8] = [
-                pad.row(yi - 1, -1, width),
-                pad.row(yi - 1, 0, width),
-                pad.row(yi - 1, 1, width),
-                pad.row(yi, -1, width),
-                pad.row(yi, 1, width),
-                pad.row(yi + 1, -1, width),
-                pad.row(yi + 1, 0, width),
-                pad.row(yi + 1, 1, width),
-            ];
-            let centre = pad.row(yi, 0, width);
-            for (x, m) in row.iter_mut().enumerate() {
-                let mut v = [
-                    r[0][x], r[1][x], r[2][x], r[3][x], r[4][x], r[5][x], r[6][x], r[7][x],
-                ];
-                sort8(&mut v);
-                let med = 0.5 * (v[3] + v[4]);
-                let mut d = v.map(|a| (a - med).abs());
-                sort8(&mut d);
-                let mad = 0.5 * (d[3] + d[4]);
-                let c = centre[x];
-                let spread = (1.4826 * mad).max(FIREFLY_RELATIVE_SPREAD * c) + NOISE_FLOOR;
-                // Isolation: the distance to the second-nearest neighbour value, so that a pair
-                // of fireflies cannot vouch for each other, while the pixels of a bright edge
-                // or line (two or more similar neighbours) are left alone.
-                let mut dist = v.map(|n| (c - n).abs());
-                sort8(&mut dist);
-                let score = if c > med { dist[1] / spread } else { 0.0 };
-                *m = ((score - k) / (0.25 * k)).clamp(0.0, 1.0);
-            }
-        });
-    member
+/// The firefly score of a centre `c` against its eight neighbours `v` (any order), both in
+/// z: `r = d₂ / max(1.4826 MAD, 0.15 c)`, where d₂ is the distance from c to the
+/// second-nearest neighbour value and MAD the neighbours' median absolute deviation, for a
+/// centre above the neighbours' median (else 0). Leave-one-out, so that the firefly does
+/// not inflate the spread it is judged by; the relative floor keeps the edges of very
+/// bright objects (lights), where the MAD of a mostly dark neighbourhood is tiny, from
+/// counting as fireflies.
+#[inline(always)]
+fn firefly_score(c: f32, mut v: [f32; 8]) -> f32 {
+    sort8(&mut v);
+    let med = 0.5 * (v[3] + v[4]);
+    let mut d = v.map(|a| (a - med).abs());
+    sort8(&mut d);
+    let mad = 0.5 * (d[3] + d[4]);
+    let spread = (1.4826 * mad).max(FIREFLY_RELATIVE_SPREAD * c) + NOISE_FLOOR;
+    // Isolation: the distance to the second-nearest neighbour value, so that a pair of
+    // fireflies cannot vouch for each other, while the pixels of a bright edge or line
+    // (two or more similar neighbours) are left alone.
+    let (mut d1, mut d2) = (f32::INFINITY, f32::INFINITY);
+    for n in v {
+        let e = (c - n).abs();
+        d2 = d2.min(d1.max(e));
+        d1 = d1.min(e);
+    }
+    if c > med {
+        d2 / spread
+    } else {
+        0.0
+    }
 }
 
-/// Leave-one-out firefly replacement on linear planes `lin` with compressed planes `z`.
-/// Returns the membership (0–1) of each pixel in "firefly" and replaces in place: a pixel
-/// moves towards the per-channel median of its eight neighbours by its membership.
+/// The membership of each pixel in "firefly": from the score `r` of its luminance (the
+/// mean of the `z` planes) against its eight neighbours (borders replicated), rising from
+/// 0 at r = K to 1 at r = 1.25 K. Returns, per row, the pixels with a membership above 0.
+fn firefly_members(z: &[Vec<f32>], width: usize, height: usize, k: f32) -> Vec<Vec<(usize, f32)>> {
+    let nc = z.len() as f32;
+    (0..height)
+        .into_par_iter()
+        .map_init(
+            || {
+                (
+                    vec![0f32; 3 * (width + 2)],
+                    vec![0f32; width + 2],
+                    vec![0f32; width],
+                )
+            },
+            |(lum, plane_row, member), y| {
+                // the luminance of rows y-1, y, y+1, ends repeated
+                lum.iter_mut().for_each(|v| *v = 0.0);
+                for p in z {
+                    for (r, l) in lum.chunks_exact_mut(width + 2).enumerate() {
+                        replicated_row(p, width, height, y as isize + r as isize - 1, plane_row);
+                        l.iter_mut()
+                            .zip(plane_row.iter())
+                            .for_each(|(l, v)| *l += v);
+                    }
+                }
+                lum.iter_mut().for_each(|v| *v /= nc);
+                let (up, rest) = lum.split_at(width + 2);
+                let (mid, down) = rest.split_at(width + 2);
+                for (x, m) in member.iter_mut().enumerate() {
+                    let v = [
+                        up[x],
+                        up[x + 1],
+                        up[x + 2],
+                        mid[x],
+                        mid[x + 2],
+                        down[x],
+                        down[x + 1],
+                        down[x + 2],
+                    ];
+                    let score = firefly_score(mid[x + 1], v);
+                    *m = ((score - k) / (0.25 * k)).clamp(0.0, 1.0);
+                }
+                member
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &m)| m > 0.0)
+                    .map(|(x, &m)| (y * width + x, m))
+                    .collect()
+            },
+        )
+        .collect()
+}
+
+/// Leave-one-out firefly replacement on linear planes `lin` with compressed planes `z`:
+/// a pixel moves towards the per-channel median of its eight neighbours by its membership
+/// in "firefly". Returns the firefly mask (255 where the membership is at least 0.5).
 fn replace_fireflies(
     lin: &mut [Vec<f32>],
     z: &mut [Vec<f32>],
     width: usize,
     height: usize,
     k: f32,
-) -> Vec<f32> {
-    let n = width * height;
-    let nc = lin.len();
-    let lum: Vec<f32> = (0..n)
-        .into_par_iter()
-        .map(|i| z.iter().map(|p| p[i]).sum::<f32>() / nc as f32)
+) -> Vec<u8> {
+    let members: Vec<(usize, f32)> = firefly_members(z, width, height, k)
+        .into_iter()
+        .flatten()
         .collect();
-    let member = firefly_membership(&lum, width, height, k);
-    let replaced: Vec<(usize, Vec<f32>)> = member
+    let nc = lin.len();
+    let replaced: Vec<(usize, Vec<f32>)> = members
         .par_iter()
-        .enumerate()
-        .filter(|(_, &m)| m > 0.0)
-        .map(|(i, &m)| {
+        .map(|&(i, m)| {
             let (x, y) = (i % width, i / width);
             let mut vals = Vec::with_capacity(nc);
             let mut nb = [0f32; 8];
@@ -269,283 +320,45 @@ fn replace_fireflies(
             z[c][i] = v.sqrt();
         }
     }
-    member
-}
-
-/// What a filtering pass needs besides its guide.
-struct PassInput<'a> {
-    /// κ-transformed values (linear values for κ = 1), padded by the largest radius.
-    values: &'a [Padded],
-    /// 1 inside the image, 0 in the padding: windows are cut to the image.
-    valid: &'a Padded,
-    /// The compressed values of the centres, for the centre's own membership.
-    z: &'a [Vec<f32>],
-    /// 1 / (σ_I · local noise level) per pixel.
-    inv_sigma: &'a [f32],
-    width: usize,
-    height: usize,
-}
-
-/// The rings of a window (Chebyshev distance 1, 2, …), each offset with its spatial weight.
-fn rings(max_radius: usize, beta: f64) -> Vec<Vec<(isize, isize, f32)>> {
-    let ln_beta = beta.ln();
-    (1..=max_radius as isize)
-        .map(|r| {
-            let mut ring = Vec::new();
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    if dy.abs().max(dx.abs()) == r {
-                        let d = ((dy * dy + dx * dx) as f64).sqrt();
-                        ring.push((dy, dx, (-d * ln_beta).exp() as f32));
-                    }
-                }
-            }
-            ring
-        })
-        .collect()
-}
-
-/// Per-tile scratch of a pass, reused across rows.
-struct Scratch {
-    wsum: Vec<f32>,
-    w2sum: Vec<f32>,
-    acc: Vec<f32>,
-    active: Vec<f32>,
-    isig: Vec<f32>,
-}
-
-/// One filtering pass (the paper's steps 4–5 made fuzzy): every pixel becomes the weighted
-/// mean of its window, with spatial weight β^(−d), photometric weight
-/// exp(−(L1 guide distance) / (σ_I · noise)), and the centre's own weight
-/// exp(−(L1 distance of its z to the guide) / (T · σ_I · noise)). The window starts at
-/// `window` and grows ring by ring while (Σw)²/Σw² < `n_eff`, up to `max_window`.
-/// Returns the filtered values and the centre weights.
-fn pass(
-    input: &PassInput,
-    guide: &[Vec<f32>],
-    window: usize,
-    max_window: usize,
-    p: &Params,
-) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
-    match guide.len() {
-        1 => Ok(pass_n::<1>(input, guide, window, max_window, p)),
-        2 => Ok(pass_n::<2>(input, guide, window, max_window, p)),
-        3 => Ok(pass_n::<3>(input, guide, window, max_window, p)),
-        4 => Ok(pass_n::<4>(input, guide, window, max_window, p)),
-        n => Err(crate::Error::Unsupported(format!(
-            "the default mode takes 1 to 4 colour channels, not {n}"
-        ))),
-    }
-}
-
-fn pass_n<const N: usize>(
-    input: &PassInput,
-    guide: &[Vec<f32>],
-    window: usize,
-    max_window: usize,
-    p: &Params,
-) -> (Vec<Vec<f32>>, Vec<f32>) {
-    let (width, height) = (input.width, input.height);
-    let pad = input.valid.pad;
-    let rings = rings(max_window / 2, p.beta);
-    let r0 = window / 2;
-    let n_eff = p.min_clean as f32;
-    let inv_t = 1.0 / p.threshold as f32;
-    let pg: Vec<Padded> = guide
-        .iter()
-        .map(|g| Padded::new(g, width, height, pad, 0.0))
-        .collect();
-    let mut out: Vec<Vec<f32>> = vec![vec![0f32; width * height]; N];
-    let mut centre_w = vec![0f32; width * height];
-    let tile = TILE.min(width);
-    // One entry per row: that row of every output plane and of the centre weights.
-    let mut planes: Vec<std::slice::ChunksExactMut<f32>> =
-        out.iter_mut().map(|p| p.chunks_exact_mut(width)).collect();
-    let row_outputs: Vec<([&mut [f32]; N], &mut [f32])> = centre_w
-        .chunks_exact_mut(width)
-        .map(|c| {
-            (
-                std::array::from_fn(|i| planes[i].next().expect("one row per plane")),
-                c,
-            )
-        })
-        .collect();
-    row_outputs.into_par_iter().enumerate().for_each_init(
-        || Scratch {
-            wsum: vec![0.0; tile],
-            w2sum: vec![0.0; tile],
-            acc: vec![0.0; tile * N],
-            active: vec![0.0; tile],
-            isig: vec![0.0; tile],
-        },
-        |sc, (y, (mut orow, crow))| {
-            let yi = y as isize;
-            let mut x0 = 0;
-            while x0 < width {
-                let tw = tile.min(width - x0);
-                let xi = x0 as isize;
-                let row = y * width + x0;
-                let (wsum, w2sum, active, isig) = (
-                    &mut sc.wsum[..tw],
-                    &mut sc.w2sum[..tw],
-                    &mut sc.active[..tw],
-                    &mut sc.isig[..tw],
-                );
-                let acc = &mut sc.acc[..tw * N];
-                isig.copy_from_slice(&input.inv_sigma[row..row + tw]);
-                let gc: [&[f32]; N] = std::array::from_fn(|c| pg[c].row(yi, xi, tw));
-                let pc: [&[f32]; N] = std::array::from_fn(|c| input.values[c].row(yi, xi, tw));
-                // the centre, with its own membership in "clean"
-                for x in 0..tw {
-                    let d: f32 = input
-                        .z
-                        .iter()
-                        .zip(&gc)
-                        .map(|(z, g)| (z[row + x] - g[x]).abs())
-                        .sum();
-                    let w = exp_neg(d * isig[x] * inv_t);
-                    crow[x0 + x] = w;
-                    wsum[x] = w;
-                    w2sum[x] = w * w;
-                    for c in 0..N {
-                        acc[c * tw + x] = w * pc[c][x];
-                    }
-                    active[x] = 1.0;
-                }
-                for (ri, ring) in rings.iter().enumerate() {
-                    if ri + 1 > r0 {
-                        // grow only where the effective count is still too small
-                        let mut any = false;
-                        for x in 0..tw {
-                            let grow = active[x] > 0.0 && wsum[x] * wsum[x] < n_eff * w2sum[x];
-                            active[x] = if grow { 1.0 } else { 0.0 };
-                            any |= grow;
-                        }
-                        if !any {
-                            break;
-                        }
-                    }
-                    // Tiles whose ring lies inside the image need no validity mask; rings
-                    // before any growth need no activity mask.
-                    let r = (ri + 1) as isize;
-                    let inside = yi >= r
-                        && yi + r < height as isize
-                        && xi >= r
-                        && xi + tw as isize + r <= width as isize;
-                    let growing = ri + 1 > r0;
-                    for &(dy, dx, alpha) in ring {
-                        let gn: [&[f32]; N] =
-                            std::array::from_fn(|c| pg[c].row(yi + dy, xi + dx, tw));
-                        let pn: [&[f32]; N] =
-                            std::array::from_fn(|c| input.values[c].row(yi + dy, xi + dx, tw));
-                        let vn = input.valid.row(yi + dy, xi + dx, tw);
-                        let a = Accum {
-                            alpha,
-                            gn,
-                            gc,
-                            pn,
-                            valid: vn,
-                            isig,
-                            active,
-                        };
-                        match (inside, growing) {
-                            (true, false) => a.run::<false, false>(wsum, w2sum, acc),
-                            (true, true) => a.run::<false, true>(wsum, w2sum, acc),
-                            (false, false) => a.run::<true, false>(wsum, w2sum, acc),
-                            (false, true) => a.run::<true, true>(wsum, w2sum, acc),
-                        }
-                    }
-                }
-                for (c, o) in orow.iter_mut().enumerate() {
-                    for x in 0..tw {
-                        o[x0 + x] = acc[c * tw + x] / wsum[x];
-                    }
-                }
-                x0 += tw;
-            }
-        },
-    );
-    drop(planes);
-    (out, centre_w)
-}
-
-/// The inner loop of a pass: one neighbour offset over a tile of a row.
-struct Accum<'a, const N: usize> {
-    alpha: f32,
-    gn: [&'a [f32]; N],
-    gc: [&'a [f32]; N],
-    pn: [&'a [f32]; N],
-    valid: &'a [f32],
-    isig: &'a [f32],
-    active: &'a [f32],
-}
-
-impl<const N: usize> Accum<'_, N> {
-    /// `BORDER`: multiply by the validity mask; `GROW`: multiply by the activity mask.
-    #[inline(always)]
-    fn run<const BORDER: bool, const GROW: bool>(
-        &self,
-        wsum: &mut [f32],
-        w2sum: &mut [f32],
-        acc: &mut [f32],
-    ) {
-        let n = wsum.len();
-        let gn: [&[f32]; N] = self.gn.map(|s| &s[..n]);
-        let gc: [&[f32]; N] = self.gc.map(|s| &s[..n]);
-        let pn: [&[f32]; N] = self.pn.map(|s| &s[..n]);
-        let (valid, isig, active, w2sum) = (
-            &self.valid[..n],
-            &self.isig[..n],
-            &self.active[..n],
-            &mut w2sum[..n],
-        );
-        let mut planes = acc.chunks_exact_mut(n);
-        let a: [&mut [f32]; N] =
-            std::array::from_fn(|_| planes.next().expect("one accumulator per channel"));
-        for x in 0..n {
-            let mut d = 0f32;
-            for c in 0..N {
-                d += (gn[c][x] - gc[c][x]).abs();
-            }
-            let mut w = self.alpha * exp_neg(d * isig[x]);
-            if BORDER {
-                w *= valid[x];
-            }
-            if GROW {
-                w *= active[x];
-            }
-            wsum[x] += w;
-            w2sum[x] += w * w;
-            for c in 0..N {
-                a[c][x] += w * pn[c][x];
-            }
+    let mut mask = vec![0u8; width * height];
+    for &(i, m) in &members {
+        if m >= 0.5 {
+            mask[i] = 255;
         }
     }
+    mask
 }
 
 /// Local noise level in z units: the RMS over a 7×7 window of the smallest of the four
-/// directional second differences (horizontal, vertical, both diagonals). An edge or a
-/// line leaves at least one direction along it nearly flat, so texture does not pass for
-/// noise; Monte Carlo noise raises all four.
-fn noise_level(z: &[Vec<f32>], width: usize, height: usize) -> Vec<f32> {
+/// directional second differences (horizontal, vertical, both diagonals), borders
+/// replicated. An edge or a line leaves at least one direction along it nearly flat, so
+/// texture does not pass for noise; Monte Carlo noise raises all four. Returns
+/// `1 / (σ_I · (level + floor))` per pixel.
+fn inverse_noise_sigma(z: &[Vec<f32>], width: usize, height: usize, sigma_i: f32) -> Vec<f32> {
     let nc = z.len() as f32;
-    let pads: Vec<Padded> = z
-        .iter()
-        .map(|p| Padded::new_replicated(p, width, height, 1))
-        .collect();
-    // (dy, dx) of one end of each direction; the other end is the mirror image
-    const DIRS: [(isize, isize); 4] = [(0, -1), (-1, 0), (-1, -1), (-1, 1)];
     let mut e2 = vec![0f32; width * height];
     e2.par_chunks_mut(width).enumerate().for_each_init(
-        || vec![0f32; 4 * width],
-        |acc, (y, row)| {
-            let yi = y as isize;
+        || (vec![0f32; 4 * width], vec![0f32; 3 * (width + 2)]),
+        |(acc, rows), (y, row)| {
             acc.iter_mut().for_each(|v| *v = 0.0);
-            for pad in &pads {
-                let c = pad.row(yi, 0, width);
-                for (k, &(dy, dx)) in DIRS.iter().enumerate() {
-                    let (a, b) = (pad.row(yi + dy, dx, width), pad.row(yi - dy, -dx, width));
-                    for (x, e) in acc[k * width..(k + 1) * width].iter_mut().enumerate() {
+            for p in z {
+                for (r, out) in rows.chunks_exact_mut(width + 2).enumerate() {
+                    replicated_row(p, width, height, y as isize + r as isize - 1, out);
+                }
+                let (up, rest) = rows.split_at(width + 2);
+                let (c, down) = rest.split_at(width + 2);
+                let c = &c[1..=width];
+                // (a, b): the two ends of each direction, in the order horizontal,
+                // vertical, main diagonal, anti-diagonal
+                let ends: [(&[f32], &[f32]); 4] = [
+                    (&rows[width + 2..], &rows[width + 4..]),
+                    (&up[1..], &down[1..]),
+                    (up, &down[2..]),
+                    (&up[2..], down),
+                ];
+                for (k, (a, b)) in ends.into_iter().enumerate() {
+                    let e = &mut acc[k * width..(k + 1) * width];
+                    for (x, e) in e.iter_mut().enumerate() {
                         let d = c[x] - 0.5 * (a[x] + b[x]);
                         *e += d * d;
                     }
@@ -560,11 +373,446 @@ fn noise_level(z: &[Vec<f32>], width: usize, height: usize) -> Vec<f32> {
             }
         },
     );
-    let mut level = box_mean(&e2, width, height, 3);
-    level
-        .par_iter_mut()
-        .for_each(|v| *v = v.sqrt() + NOISE_FLOOR);
-    level
+    let mut tmp = vec![0f32; width * height];
+    let mut inv = vec![0f32; width * height];
+    box_mean_into(
+        &e2,
+        width,
+        height,
+        3,
+        &mut tmp,
+        inv.chunks_exact_mut(width).collect(),
+        |v| 1.0 / (sigma_i * (v.sqrt() + NOISE_FLOOR)),
+    );
+    inv
+}
+
+/// What a filtering pass needs besides its guide.
+struct PassInput<'a> {
+    /// κ-transformed values (linear values for κ = 1), padded by the largest radius.
+    values: &'a [Padded],
+    /// The compressed values of the centres, for the centre's own membership.
+    z: &'a [Vec<f32>],
+    /// 1 / (σ_I · local noise level) per pixel.
+    inv_sigma: &'a [f32],
+    width: usize,
+    height: usize,
+}
+
+/// A neighbour of a window: its place relative to the centre, in rows and columns and as
+/// an index offset in the padded planes, and its spatial weight β^(−d).
+#[derive(Clone, Copy)]
+struct Offset {
+    dy: isize,
+    dx: isize,
+    index: isize,
+    alpha: f32,
+}
+
+/// The rings of a window (Chebyshev distance 1, 2, …) for padded planes of `stride`.
+fn rings(max_radius: usize, beta: f64, stride: usize) -> Vec<Vec<Offset>> {
+    let ln_beta = beta.ln();
+    (1..=max_radius as isize)
+        .map(|r| {
+            let mut ring = Vec::new();
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    if dy.abs().max(dx.abs()) == r {
+                        let d = ((dy * dy + dx * dx) as f64).sqrt();
+                        ring.push(Offset {
+                            dy,
+                            dx,
+                            index: dy * stride as isize + dx,
+                            alpha: (-d * ln_beta).exp() as f32,
+                        });
+                    }
+                }
+            }
+            ring
+        })
+        .collect()
+}
+
+/// Pixels handled together by the filtering passes' inner loop on every machine: one SSE2
+/// or NEON register of f32, so that a pixel group's running sums stay in registers while
+/// the loop runs over the window's offsets. With AVX2 or AVX-512 (detected at run time)
+/// it is 8 or 16.
+const LANES: usize = 4;
+/// The widest group: the padded planes carry this many extra columns on the right.
+const MAX_LANES: usize = 16;
+
+/// `L` consecutive samples of `s` from `i`.
+#[inline(always)]
+fn load<const L: usize>(s: &[f32], i: usize) -> [f32; L] {
+    s[i..i + L].try_into().expect("L samples")
+}
+
+/// Up to `L` samples of `s` from `i` (`n` of them), the rest 0.
+#[inline(always)]
+fn load_part<const L: usize>(s: &[f32], i: usize, n: usize) -> [f32; L] {
+    if n == L {
+        load(s, i)
+    } else {
+        std::array::from_fn(|k| if k < n { s[i + k] } else { 0.0 })
+    }
+}
+
+/// The running sums of one group of pixels.
+struct Sums<const N: usize, const L: usize> {
+    w: [f32; L],
+    w2: [f32; L],
+    acc: [[f32; L]; N],
+}
+
+/// One group of `L` centres of a row and what every offset is compared with.
+struct Centre<'a, const N: usize, const L: usize> {
+    /// Guide values of the centres.
+    g: [[f32; L]; N],
+    /// 1 / (σ_I · noise) of the centres.
+    inv_sigma: [f32; L],
+    /// 1 while a centre's window still grows, else 0.
+    active: [f32; L],
+    /// Column and row of the first centre.
+    x: usize,
+    y: usize,
+    /// Index of the first centre in the padded planes.
+    index: usize,
+    planes: &'a PassPlanes<'a, N>,
+}
+
+impl<const N: usize, const L: usize> Centre<'_, N, L> {
+    /// Adds the offsets of one ring: `BORDER` drops neighbours outside the image, `GROW`
+    /// the centres that have stopped growing.
+    // Lane loops index several arrays in step: that is the shape the compiler vectorises.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn ring<const BORDER: bool, const GROW: bool>(&self, ring: &[Offset], s: &mut Sums<N, L>) {
+        let p = self.planes;
+        for o in ring {
+            let j = self.index.wrapping_add_signed(o.index);
+            let gn: [[f32; L]; N] = std::array::from_fn(|c| load(p.guide[c], j));
+            let pn: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], j));
+            let valid: [f32; L] = if BORDER {
+                let ny = self.y as isize + o.dy;
+                let row_in = ny >= 0 && ny < p.height as isize;
+                let nx = self.x as isize + o.dx;
+                std::array::from_fn(|k| {
+                    let col = nx + k as isize;
+                    f32::from(u8::from(row_in && col >= 0 && col < p.width as isize))
+                })
+            } else {
+                [1.0; L]
+            };
+            for k in 0..L {
+                let mut d = 0f32;
+                for c in 0..N {
+                    d += (gn[c][k] - self.g[c][k]).abs();
+                }
+                let mut w = o.alpha * exp_neg(d * self.inv_sigma[k]);
+                if BORDER {
+                    w *= valid[k];
+                }
+                if GROW {
+                    w *= self.active[k];
+                }
+                s.w[k] += w;
+                s.w2[k] += w * w;
+                for c in 0..N {
+                    s.acc[c][k] += w * pn[c][k];
+                }
+            }
+        }
+    }
+}
+
+/// The planes and settings one pass reads.
+struct PassPlanes<'a, const N: usize> {
+    /// The guide, padded like the values.
+    guide: [&'a [f32]; N],
+    values: [&'a [f32]; N],
+    z: [&'a [f32]; N],
+    inv_sigma: &'a [f32],
+    rings: Vec<Vec<Offset>>,
+    width: usize,
+    height: usize,
+    pad: usize,
+    stride: usize,
+    /// Rings always taken (the initial window's radius).
+    r0: usize,
+    n_eff: f32,
+    inv_t: f32,
+}
+
+/// Filters row `y` into `out` (one row per plane; each value `finish`ed) and writes
+/// 255 into `noisy` where the centre's own weight is below 0.5, `L` pixels at a time.
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+fn filter_row<const N: usize, const L: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N>,
+    y: usize,
+    out: &mut [&mut [f32]; N],
+    mut noisy: Option<&mut [u8]>,
+    finish: &F,
+) {
+    let (width, height, pad, stride) = (p.width, p.height, p.pad, p.stride);
+    let radius = p.rings.len();
+    let rows_inside = y >= radius && y + radius < height;
+    for x in (0..width).step_by(L) {
+        let n = L.min(width - x);
+        let i = y * width + x;
+        let inside = rows_inside && x >= radius && x + L + radius <= width;
+        let index = (y + pad) * stride + x + pad;
+        let g: [[f32; L]; N] = std::array::from_fn(|c| load(p.guide[c], index));
+        let inv_sigma = load_part(p.inv_sigma, i, n);
+        // the centre, with its own membership in "clean"
+        let mut s = Sums::<N, L> {
+            w: [0.0; L],
+            w2: [0.0; L],
+            acc: [[0.0; L]; N],
+        };
+        let zc: [[f32; L]; N] = std::array::from_fn(|c| load_part(p.z[c], i, n));
+        let pc: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], index));
+        for k in 0..L {
+            let mut d = 0f32;
+            for c in 0..N {
+                d += (zc[c][k] - g[c][k]).abs();
+            }
+            let w = exp_neg(d * inv_sigma[k] * p.inv_t);
+            s.w[k] = w;
+            s.w2[k] = w * w;
+            for c in 0..N {
+                s.acc[c][k] = w * pc[c][k];
+            }
+        }
+        if let Some(noisy) = noisy.as_deref_mut() {
+            for (k, m) in noisy[x..x + n].iter_mut().enumerate() {
+                *m = if s.w[k] < 0.5 { 255 } else { 0 };
+            }
+        }
+        let mut centre = Centre {
+            g,
+            inv_sigma,
+            active: [1.0; L],
+            x,
+            y,
+            index,
+            planes: p,
+        };
+        for (ri, ring) in p.rings.iter().enumerate() {
+            let growing = ri + 1 > p.r0;
+            if growing {
+                // grow only where the effective count is still too small
+                for k in 0..L {
+                    let grow = centre.active[k] > 0.0 && s.w[k] * s.w[k] < p.n_eff * s.w2[k];
+                    centre.active[k] = if grow { 1.0 } else { 0.0 };
+                }
+                if centre.active[..n].iter().all(|&a| a == 0.0) {
+                    break;
+                }
+            }
+            match (inside, growing) {
+                (true, false) => centre.ring::<false, false>(ring, &mut s),
+                (true, true) => centre.ring::<false, true>(ring, &mut s),
+                (false, false) => centre.ring::<true, false>(ring, &mut s),
+                (false, true) => centre.ring::<true, true>(ring, &mut s),
+            }
+        }
+        for (c, o) in out.iter_mut().enumerate() {
+            for (k, o) in o[x..x + n].iter_mut().enumerate() {
+                *o = finish(s.acc[c][k] / s.w[k]);
+            }
+        }
+    }
+}
+
+/// The instruction sets [`filter_row`] is built for. Every pixel goes through the same
+/// operations in the same order whatever the group width (no fused multiply-add), so the
+/// output is bit for bit the same on all of them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    /// 4 lanes: SSE2 on x86-64, NEON on AArch64, scalar elsewhere.
+    Base,
+    /// 8 lanes.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    /// 16 lanes.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    /// The widest this CPU runs.
+    fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Base
+    }
+
+    /// All those this CPU runs.
+    #[cfg(test)]
+    fn available() -> Vec<Isa> {
+        let mut v = vec![Isa::Base];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                v.push(Isa::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                v.push(Isa::Avx512);
+            }
+        }
+        v
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn filter_row_avx2<const N: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N>,
+    y: usize,
+    out: &mut [&mut [f32]; N],
+    noisy: Option<&mut [u8]>,
+    finish: &F,
+) {
+    filter_row::<N, 8, F>(p, y, out, noisy, finish);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn filter_row_avx512<const N: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N>,
+    y: usize,
+    out: &mut [&mut [f32]; N],
+    noisy: Option<&mut [u8]>,
+    finish: &F,
+) {
+    filter_row::<N, 16, F>(p, y, out, noisy, finish);
+}
+
+/// [`filter_row`] built for `isa`.
+// The crate's one `unsafe`: calling a function built for an instruction set.
+#[allow(unsafe_code)]
+fn filter_row_on<const N: usize, F: Fn(f32) -> f32>(
+    isa: Isa,
+    p: &PassPlanes<N>,
+    y: usize,
+    out: &mut [&mut [f32]; N],
+    noisy: Option<&mut [u8]>,
+    finish: &F,
+) {
+    match isa {
+        Isa::Base => filter_row::<N, LANES, F>(p, y, out, noisy, finish),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => {
+            debug_assert!(std::arch::is_x86_feature_detected!("avx2"));
+            // SAFETY: `Isa::Avx2` is only made when the CPU reports AVX2 (`Isa::detect`,
+            // `Isa::available`), the one feature `filter_row_avx2` is built for.
+            unsafe { filter_row_avx2(p, y, out, noisy, finish) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => {
+            debug_assert!(std::arch::is_x86_feature_detected!("avx512f"));
+            // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the one
+            // feature `filter_row_avx512` is built for.
+            unsafe { filter_row_avx512(p, y, out, noisy, finish) }
+        }
+    }
+}
+
+/// One filtering pass (the paper's steps 4–5 made fuzzy): every pixel becomes the weighted
+/// mean of its window, with spatial weight β^(−d), photometric weight
+/// exp(−(L1 guide distance) / (σ_I · noise)), and the centre's own weight
+/// exp(−(L1 distance of its z to the guide) / (T · σ_I · noise)). The window starts at
+/// `window` and grows ring by ring while (Σw)²/Σw² < `n_eff`, up to `max_window`.
+/// Writes `finish` of each result into `out` (per plane, its rows) and, if given, the
+/// noisy mask (centre weight below 0.5).
+#[allow(clippy::too_many_arguments)]
+fn pass<F: Fn(f32) -> f32 + Sync>(
+    input: &PassInput,
+    guide: &[Padded],
+    window: usize,
+    max_window: usize,
+    p: &Params,
+    out: Vec<Vec<&mut [f32]>>,
+    noisy: Option<&mut [u8]>,
+    finish: F,
+) -> Result<()> {
+    let isa = Isa::detect();
+    match guide.len() {
+        1 => pass_n::<1, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
+        2 => pass_n::<2, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
+        3 => pass_n::<3, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
+        4 => pass_n::<4, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
+        n => {
+            return Err(crate::Error::Unsupported(format!(
+                "the default mode takes 1 to 4 colour channels, not {n}"
+            )))
+        }
+    }
+    Ok(())
+}
+
+/// One row of every output plane, and of the noisy mask if there is one.
+type OutputRow<'a, const N: usize> = ([&'a mut [f32]; N], Option<&'a mut [u8]>);
+
+#[allow(clippy::too_many_arguments)]
+fn pass_n<const N: usize, F: Fn(f32) -> f32 + Sync>(
+    isa: Isa,
+    input: &PassInput,
+    guide: &[Padded],
+    window: usize,
+    max_window: usize,
+    p: &Params,
+    out: Vec<Vec<&mut [f32]>>,
+    noisy: Option<&mut [u8]>,
+    finish: F,
+) {
+    let (width, height) = (input.width, input.height);
+    let (pad, stride) = (guide[0].pad, guide[0].stride);
+    let radius = max_window / 2;
+    debug_assert!(radius <= pad);
+    debug_assert!(input
+        .values
+        .iter()
+        .all(|v| v.stride == stride && v.pad == pad));
+    let planes = PassPlanes::<N> {
+        guide: std::array::from_fn(|c| guide[c].data.as_slice()),
+        values: std::array::from_fn(|c| input.values[c].data.as_slice()),
+        z: std::array::from_fn(|c| input.z[c].as_slice()),
+        inv_sigma: input.inv_sigma,
+        rings: rings(radius, p.beta, stride),
+        width,
+        height,
+        pad,
+        stride,
+        r0: window / 2,
+        n_eff: p.min_clean as f32,
+        inv_t: 1.0 / p.threshold as f32,
+    };
+    // One entry per row: that row of every output plane and of the noisy mask.
+    let mut planes_rows: Vec<std::vec::IntoIter<&mut [f32]>> =
+        out.into_iter().map(Vec::into_iter).collect();
+    let mut noisy_rows = noisy.map(|m| m.chunks_exact_mut(width));
+    let rows: Vec<OutputRow<N>> = (0..height)
+        .map(|_| {
+            (
+                std::array::from_fn(|c| planes_rows[c].next().expect("one row per plane")),
+                noisy_rows.as_mut().and_then(Iterator::next),
+            )
+        })
+        .collect();
+    rows.into_par_iter()
+        .enumerate()
+        .for_each(|(y, (mut orow, noisy))| {
+            filter_row_on(isa, &planes, y, &mut orow, noisy, &finish);
+        });
 }
 
 /// `v^κ` (ln v for κ = 0), with the paper's clamping, for aggregation as a power mean.
@@ -591,17 +839,17 @@ fn from_power(v: f32, kappa: f64) -> f32 {
     }
 }
 
-fn map_planes(planes: &mut [Vec<f32>], f: impl Fn(f32) -> f32 + Sync) {
-    for p in planes.iter_mut() {
-        p.par_iter_mut().for_each(|v| *v = f(*v));
-    }
-}
-
 /// Runs the default mode with `p` on every colour channel of `input` (alpha untouched).
 pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
     p.validate()?;
     let (w, h) = (input.width, input.height);
     let n = w * h;
+    let nc = input.color.len();
+    if !(1..=4).contains(&nc) {
+        return Err(crate::Error::Unsupported(format!(
+            "the default mode takes 1 to 4 colour channels, not {nc}"
+        )));
+    }
     // Linear values (PNG decoded, which can hold neither NaN nor negatives; EXR cleaned).
     let mut counts = Counts::default();
     let mut lin: Vec<Vec<f32>> = input
@@ -622,7 +870,7 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
     // Exposure: a power of two, so that the division is exact and 2^k·input gives the same
     // work bit for bit.
     let s = exposure_scale(&lin);
-    let mut z: Vec<Vec<f32>> = Vec::with_capacity(lin.len());
+    let mut z: Vec<Vec<f32>> = Vec::with_capacity(nc);
     for plane in lin.iter_mut() {
         let mut zp = vec![0f32; n];
         plane
@@ -634,52 +882,73 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
             });
         z.push(zp);
     }
-    let firefly = replace_fireflies(&mut lin, &mut z, w, h, p.firefly_k as f32);
-
-    let sigma = noise_level(&z, w, h);
-    let inv_sigma: Vec<f32> = sigma
-        .par_iter()
-        .map(|s| 1.0 / (p.sigma_i as f32 * s))
-        .collect();
+    let firefly_mask = replace_fireflies(&mut lin, &mut z, w, h, p.firefly_k as f32);
+    let inv_sigma = inverse_noise_sigma(&z, w, h, p.sigma_i as f32);
     let pad = p.max_window / 2;
+    let kappa = p.kappa;
     let values: Vec<Padded> = lin
         .iter()
-        .map(|plane| {
-            let q: Vec<f32> = plane.par_iter().map(|&v| to_power(v, p.kappa)).collect();
-            Padded::new(&q, w, h, pad, 0.0)
-        })
+        .map(|plane| Padded::map(plane, w, h, pad, |v| to_power(v, kappa)))
         .collect();
-    let valid = Padded::new(&vec![1.0; n], w, h, pad, 0.0);
+    drop(lin);
     let input_pass = PassInput {
         values: &values,
-        valid: &valid,
         z: &z,
         inv_sigma: &inv_sigma,
         width: w,
         height: h,
     };
 
-    // pass 1: guide = 3x3 mean of z, fixed window
-    let guide: Vec<Vec<f32>> = z.iter().map(|pl| box_mean(pl, w, h, 1)).collect();
+    // pass 1: guide = 3x3 mean of z, fixed window; its result, back in z, is the guide of
+    // pass 2
+    let mut tmp = vec![0f32; n];
+    let guide: Vec<Padded> = z
+        .iter()
+        .map(|plane| {
+            let mut g = Padded::zeros(w, h, pad);
+            box_mean_into(plane, w, h, 1, &mut tmp, g.rows_mut(), |v| v);
+            g
+        })
+        .collect();
+    drop(tmp);
     let first = FIRST_PASS_WINDOW.min(p.max_window);
-    let (mut out, _) = pass(&input_pass, &guide, first, first, p)?;
-    // pass 2: guide = the first pass's result, growing window
-    map_planes(&mut out, |v| from_power(v, p.kappa).max(0.0).sqrt());
-    let (mut out, centre) = pass(&input_pass, &out, p.window, p.max_window, p)?;
-    map_planes(&mut out, |v| from_power(v, p.kappa) * s);
+    let mut second: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
+    pass(
+        &input_pass,
+        &guide,
+        first,
+        first,
+        p,
+        second.iter_mut().map(Padded::rows_mut).collect(),
+        None,
+        |v| from_power(v, kappa).max(0.0).sqrt(),
+    )?;
+    drop(guide);
+    // pass 2: growing window; results back to linear, the exposure and the transfer
+    let mut out: Vec<Vec<f32>> = vec![vec![0f32; n]; nc];
+    let mut noisy_mask = vec![0u8; n];
+    let srgb = input.transfer == Transfer::Srgb255;
+    pass(
+        &input_pass,
+        &second,
+        p.window,
+        p.max_window,
+        p,
+        out.iter_mut()
+            .map(|o| o.chunks_exact_mut(w).collect())
+            .collect(),
+        Some(&mut noisy_mask),
+        |v| {
+            let v = from_power(v, kappa) * s;
+            if srgb {
+                255.0 * crate::color::linear_to_srgb(v)
+            } else {
+                v
+            }
+        },
+    )?;
 
-    let noisy_mask: Vec<u8> = centre
-        .iter()
-        .map(|&c| if c < 0.5 { 255 } else { 0 })
-        .collect();
-    let firefly_mask: Vec<u8> = firefly
-        .iter()
-        .map(|&m| if m >= 0.5 { 255 } else { 0 })
-        .collect();
     let report = Report::from_masks(w, h, &noisy_mask, &firefly_mask, counts);
-    if input.transfer == Transfer::Srgb255 {
-        map_planes(&mut out, |v| 255.0 * crate::color::linear_to_srgb(v));
-    }
     let image = Image {
         color: out,
         ..input.clone_without_color()
@@ -690,4 +959,264 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
         firefly_mask,
         report,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A seeded image of `nc` planes: a smooth gradient, noise, and some bright outliers.
+    fn planes(width: usize, height: usize, nc: usize, seed: u64) -> Vec<Vec<f32>> {
+        let mut state = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        (0..nc)
+            .map(|c| {
+                (0..width * height)
+                    .map(|i| {
+                        let (x, y) = ((i % width) as f32, (i / width) as f32);
+                        let base = 0.2 + 0.1 * c as f32 + 0.01 * x + 0.005 * y;
+                        let v = base * (0.5 + next());
+                        if next() < 0.01 {
+                            v * 30.0
+                        } else {
+                            v
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The slow twin of a pass: each pixel on its own, windows cut to the image, f64 sums
+    /// and the standard library's `exp`.
+    fn pass_reference(
+        values: &[Vec<f32>],
+        z: &[Vec<f32>],
+        guide: &[Vec<f32>],
+        inv_sigma: &[f32],
+        (width, height): (usize, usize),
+        (window, max_window): (usize, usize),
+        p: &Params,
+    ) -> (Vec<Vec<f32>>, Vec<f32>) {
+        let nc = values.len();
+        let mut out = vec![vec![0f32; width * height]; nc];
+        let mut centre = vec![0f32; width * height];
+        for y in 0..height {
+            for x in 0..width {
+                let i = y * width + x;
+                let dist = |j: usize| -> f64 {
+                    (0..nc)
+                        .map(|c| f64::from((guide[c][j] - guide[c][i]).abs()))
+                        .sum()
+                };
+                let dz: f64 = (0..nc)
+                    .map(|c| f64::from((z[c][i] - guide[c][i]).abs()))
+                    .sum();
+                let s = f64::from(inv_sigma[i]);
+                let wc = (-dz * s / p.threshold).exp();
+                centre[i] = wc as f32;
+                let (mut w, mut w2) = (wc, wc * wc);
+                let mut acc: Vec<f64> = (0..nc).map(|c| wc * f64::from(values[c][i])).collect();
+                for r in 1..=(max_window / 2) as isize {
+                    if r > (window / 2) as isize && w * w >= p.min_clean as f64 * w2 {
+                        break;
+                    }
+                    for dy in -r..=r {
+                        for dx in -r..=r {
+                            let (ny, nx) = (y as isize + dy, x as isize + dx);
+                            if dy.abs().max(dx.abs()) != r
+                                || ny < 0
+                                || nx < 0
+                                || ny >= height as isize
+                                || nx >= width as isize
+                            {
+                                continue;
+                            }
+                            let j = ny as usize * width + nx as usize;
+                            let d = ((dy * dy + dx * dx) as f64).sqrt();
+                            let wn = p.beta.powf(-d) * (-dist(j) * s).exp();
+                            w += wn;
+                            w2 += wn * wn;
+                            for c in 0..nc {
+                                acc[c] += wn * f64::from(values[c][j]);
+                            }
+                        }
+                    }
+                }
+                for c in 0..nc {
+                    out[c][i] = (acc[c] / w) as f32;
+                }
+            }
+        }
+        (out, centre)
+    }
+
+    /// Runs a pass on `isa`, returning the planes (unfinished) and the noisy mask.
+    #[allow(clippy::too_many_arguments)]
+    fn run_pass(
+        isa: Isa,
+        values: &[Vec<f32>],
+        z: &[Vec<f32>],
+        guide: &[Vec<f32>],
+        inv_sigma: &[f32],
+        (width, height): (usize, usize),
+        (window, max_window): (usize, usize),
+        p: &Params,
+    ) -> (Vec<Vec<f32>>, Vec<u8>) {
+        let pad = max_window / 2;
+        let values: Vec<Padded> = values
+            .iter()
+            .map(|v| Padded::map(v, width, height, pad, |v| v))
+            .collect();
+        let guide: Vec<Padded> = guide
+            .iter()
+            .map(|v| Padded::map(v, width, height, pad, |v| v))
+            .collect();
+        let input = PassInput {
+            values: &values,
+            z,
+            inv_sigma,
+            width,
+            height,
+        };
+        let mut out = vec![vec![0f32; width * height]; 3];
+        let mut noisy = vec![0u8; width * height];
+        pass_n::<3, _>(
+            isa,
+            &input,
+            &guide,
+            window,
+            max_window,
+            p,
+            out.iter_mut()
+                .map(|o| o.chunks_exact_mut(width).collect())
+                .collect(),
+            Some(&mut noisy),
+            |v| v,
+        );
+        (out, noisy)
+    }
+
+    #[test]
+    fn pass_matches_slow_twin_on_every_instruction_set() {
+        for (seed, (width, height), (window, max_window), n_eff) in [
+            (1, (37, 23), (5, 9), 48),
+            (2, (20, 31), (3, 7), 6),
+            (3, (5, 4), (3, 9), 20),
+            (4, (64, 17), (5, 5), 48),
+        ] {
+            let p = Params {
+                min_clean: n_eff,
+                ..Params::DEFAULT
+            };
+            let values = planes(width, height, 3, seed);
+            let z: Vec<Vec<f32>> = values
+                .iter()
+                .map(|v| v.iter().map(|v| v.sqrt()).collect())
+                .collect();
+            let guide = planes(width, height, 3, seed + 100);
+            let inv_sigma: Vec<f32> = planes(width, height, 1, seed + 200)[0]
+                .iter()
+                .map(|v| 1.0 + 4.0 * v.min(1.0))
+                .collect();
+            let size = (width, height);
+            let win = (window, max_window);
+            let (want, centre) = pass_reference(&values, &z, &guide, &inv_sigma, size, win, &p);
+            let base = run_pass(Isa::Base, &values, &z, &guide, &inv_sigma, size, win, &p);
+            for (c, (got, want)) in base.0.iter().zip(&want).enumerate() {
+                for (i, (g, w)) in got.iter().zip(want).enumerate() {
+                    assert!(
+                        (g - w).abs() <= 1e-4 * w.abs().max(1e-3),
+                        "seed {seed} plane {c} pixel {i}: {g} against {w}"
+                    );
+                }
+            }
+            for (i, (&m, &c)) in base.1.iter().zip(&centre).enumerate() {
+                if (c - 0.5).abs() > 1e-4 {
+                    assert_eq!(
+                        m == 255,
+                        c < 0.5,
+                        "seed {seed} pixel {i}: centre weight {c}"
+                    );
+                }
+            }
+            for isa in Isa::available() {
+                let got = run_pass(isa, &values, &z, &guide, &inv_sigma, size, win, &p);
+                let bits = |v: &[Vec<f32>]| -> Vec<u32> {
+                    v.iter().flatten().map(|v| v.to_bits()).collect()
+                };
+                assert_eq!(bits(&got.0), bits(&base.0), "{isa:?}, seed {seed}");
+                assert_eq!(got.1, base.1, "{isa:?}, seed {seed}");
+            }
+        }
+    }
+
+    #[test]
+    fn firefly_score_matches_its_definition() {
+        let mut v = planes(9, 9, 1, 7).remove(0);
+        v[40] = 50.0;
+        for i in 0..v.len() - 8 {
+            let c = v[(i + 4) % v.len()];
+            let nb: [f32; 8] = v[i..i + 8].try_into().unwrap();
+            let mut s = nb;
+            s.sort_by(f32::total_cmp);
+            let med = 0.5 * (s[3] + s[4]);
+            let mut dev: Vec<f32> = s.iter().map(|a| (a - med).abs()).collect();
+            dev.sort_by(f32::total_cmp);
+            let mad = 0.5 * (dev[3] + dev[4]);
+            let mut dist: Vec<f32> = nb.iter().map(|n| (c - n).abs()).collect();
+            dist.sort_by(f32::total_cmp);
+            let spread = (1.4826 * mad).max(FIREFLY_RELATIVE_SPREAD * c) + NOISE_FLOOR;
+            let want = if c > med { dist[1] / spread } else { 0.0 };
+            assert_eq!(firefly_score(c, nb), want, "window at {i}");
+        }
+    }
+
+    #[test]
+    fn noise_sigma_matches_slow_twin() {
+        let (width, height) = (23, 17);
+        let z = planes(width, height, 3, 11);
+        let got = inverse_noise_sigma(&z, width, height, 2.0);
+        let at = |p: &[f32], x: isize, y: isize| {
+            p[y.clamp(0, height as isize - 1) as usize * width
+                + x.clamp(0, width as isize - 1) as usize]
+        };
+        let e2 = |x: isize, y: isize| -> f64 {
+            let dirs = [(0, 1), (1, 0), (1, 1), (1, -1)];
+            dirs.iter()
+                .map(|&(dy, dx)| {
+                    z.iter()
+                        .map(|p| {
+                            let d = f64::from(at(p, x, y))
+                                - 0.5 * f64::from(at(p, x - dx, y - dy) + at(p, x + dx, y + dy));
+                            d * d
+                        })
+                        .sum::<f64>()
+                        / 3.0
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        for y in 0..height as isize {
+            for x in 0..width as isize {
+                let (mut sum, mut count) = (0.0, 0.0);
+                for yy in (y - 3).max(0)..(y + 4).min(height as isize) {
+                    for xx in (x - 3).max(0)..(x + 4).min(width as isize) {
+                        sum += e2(xx, yy);
+                        count += 1.0;
+                    }
+                }
+                let want = 1.0 / (2.0 * ((sum / count).sqrt() + f64::from(NOISE_FLOOR)));
+                let g = f64::from(got[y as usize * width + x as usize]);
+                assert!(
+                    (g - want).abs() <= 1e-5 * want,
+                    "({x}, {y}): {g} against {want}"
+                );
+            }
+        }
+    }
 }

@@ -7,7 +7,7 @@
 //! (window growth and reconstruction) with [`aggregate`] (weights and power mean), all run
 //! by [`denoise`]. [`io`] reads and writes PNG and OpenEXR at the edge; the algorithm only
 //! sees [`Image`].
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 
 pub mod adaptive;
 pub mod aggregate;
