@@ -24,7 +24,7 @@ use crate::error::Result;
 use crate::fastmath::exp_neg;
 use crate::image::{Image, Transfer};
 use crate::params::Params;
-use crate::sanitize::{sanitize, Counts};
+use crate::sanitize::{is_clean, sanitize, Counts};
 use rayon::prelude::*;
 
 /// Floor of the local noise level in z units (z is about 1 at the image's mean).
@@ -36,16 +36,17 @@ const FIRST_PASS_WINDOW: usize = 5;
 
 /// The power of two nearest below the mean of all samples (1 for a black image).
 ///
-/// The sum is taken in f64 over fixed chunks, then over the chunks in order, so it does not
+/// The sum is taken in f64 over each row, then over the rows in order, so it does not
 /// depend on the thread count; scaling every sample by 2^k scales every partial sum
 /// exactly.
-pub fn exposure_scale(planes: &[Vec<f32>]) -> f32 {
-    let n: usize = planes.iter().map(Vec::len).sum();
+fn exposure_scale(planes: &[Padded]) -> f32 {
+    let n: usize = planes.iter().map(|p| p.width * p.height).sum();
     let partial: Vec<f64> = planes
         .iter()
         .flat_map(|p| {
-            p.par_chunks(4096)
-                .map(|c| c.iter().map(|&v| f64::from(v)).sum::<f64>())
+            p.rows()
+                .into_par_iter()
+                .map(|r| r.iter().map(|&v| f64::from(v)).sum::<f64>())
                 .collect::<Vec<f64>>()
         })
         .collect();
@@ -57,6 +58,7 @@ pub fn exposure_scale(planes: &[Vec<f32>]) -> f32 {
     let e = mean.log2().floor().clamp(-120.0, 120.0) as i32;
     2f32.powi(e)
 }
+
 /// A plane with a border of `pad` pixels on every side, and [`MAX_LANES`] more columns on
 /// the right so that a group of lanes may run past the last column.
 struct Padded {
@@ -96,6 +98,23 @@ impl Padded {
         p
     }
 
+    /// The image's rows.
+    fn rows(&self) -> Vec<&[f32]> {
+        let (pad, width) = (self.pad, self.width);
+        self.data
+            .chunks_exact(self.stride)
+            .skip(pad)
+            .take(self.height)
+            .map(|r| &r[pad..pad + width])
+            .collect()
+    }
+
+    /// Index of pixel (x, y) in `data`.
+    #[inline]
+    fn at(&self, x: usize, y: usize) -> usize {
+        (y + self.pad) * self.stride + x + self.pad
+    }
+
     /// The image's rows, for writing.
     fn rows_mut(&mut self) -> Vec<&mut [f32]> {
         let (pad, width) = (self.pad, self.width);
@@ -131,9 +150,27 @@ fn box_mean_into(
 ) {
     tmp.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let src = &plane[y * width..(y + 1) * width];
-        for (x, o) in row.iter_mut().enumerate() {
+        let edge = |x: usize| {
             let (a, b) = (x.saturating_sub(r), (x + r + 1).min(width));
-            *o = src[a..b].iter().sum::<f32>() / (b - a) as f32;
+            src[a..b].iter().sum::<f32>() / (b - a) as f32
+        };
+        if width <= 2 * r {
+            row.iter_mut().enumerate().for_each(|(x, o)| *o = edge(x));
+            return;
+        }
+        // the interior, one shifted row at a time: the same additions in the same order
+        let inner = &mut row[r..width - r];
+        inner.copy_from_slice(&src[..width - 2 * r]);
+        for k in 1..=2 * r {
+            inner
+                .iter_mut()
+                .zip(&src[k..width - 2 * r + k])
+                .for_each(|(o, v)| *o += v);
+        }
+        let n = (2 * r + 1) as f32;
+        inner.iter_mut().for_each(|o| *o /= n);
+        for x in (0..r).chain(width - r..width) {
+            row[x] = edge(x);
         }
     });
     let tmp = &*tmp;
@@ -281,7 +318,7 @@ fn firefly_members(z: &[Vec<f32>], width: usize, height: usize, k: f32) -> Vec<V
 /// a pixel moves towards the per-channel median of its eight neighbours by its membership
 /// in "firefly". Returns the firefly mask (255 where the membership is at least 0.5).
 fn replace_fireflies(
-    lin: &mut [Vec<f32>],
+    lin: &mut [Padded],
     z: &mut [Vec<f32>],
     width: usize,
     height: usize,
@@ -303,20 +340,21 @@ fn replace_fireflies(
                 for yy in y.saturating_sub(1)..(y + 2).min(height) {
                     for xx in x.saturating_sub(1)..(x + 2).min(width) {
                         if yy != y || xx != x {
-                            nb[count] = p[yy * width + xx];
+                            nb[count] = p.data[p.at(xx, yy)];
                             count += 1;
                         }
                     }
                 }
                 let med = median_small(&mut nb[..count]);
-                vals.push((1.0 - m) * p[i] + m * med);
+                vals.push((1.0 - m) * p.data[p.at(x, y)] + m * med);
             }
             (i, vals)
         })
         .collect();
     for (i, vals) in replaced {
         for (c, v) in vals.into_iter().enumerate() {
-            lin[c][i] = v;
+            let j = lin[c].at(i % width, i / width);
+            lin[c].data[j] = v;
             z[c][i] = v.sqrt();
         }
     }
@@ -850,19 +888,25 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
             "the default mode takes 1 to 4 colour channels, not {nc}"
         )));
     }
-    // Linear values (PNG decoded, which can hold neither NaN nor negatives; EXR cleaned).
+    let pad = p.max_window / 2;
+    let kappa = p.kappa;
+    // Linear values (PNG decoded, which can hold neither NaN nor negatives; EXR cleaned),
+    // padded for the passes.
     let mut counts = Counts::default();
-    let mut lin: Vec<Vec<f32>> = input
+    let mut lin: Vec<Padded> = input
         .color
         .iter()
         .map(|plane| match input.transfer {
-            Transfer::Srgb255 => plane
-                .par_iter()
-                .map(|&v| crate::color::srgb_to_linear(v / 255.0))
-                .collect(),
+            Transfer::Srgb255 => Padded::map(plane, w, h, pad, |v| {
+                crate::color::srgb_to_linear(v / 255.0)
+            }),
             Transfer::Linear => {
-                let mut out = vec![0f32; n];
-                counts += sanitize(plane, w, h, 3, &mut out);
+                let mut out = Padded::map(plane, w, h, pad, |v| v);
+                if !is_clean(plane) {
+                    let mut clean = vec![0f32; n];
+                    counts += sanitize(plane, w, h, 3, &mut clean);
+                    out = Padded::map(&clean, w, h, pad, |v| v);
+                }
                 out
             }
         })
@@ -874,23 +918,29 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
     for plane in lin.iter_mut() {
         let mut zp = vec![0f32; n];
         plane
-            .par_iter_mut()
-            .zip(zp.par_iter_mut())
+            .rows_mut()
+            .into_par_iter()
+            .zip(zp.par_chunks_exact_mut(w))
             .for_each(|(v, z)| {
-                *v /= s;
-                *z = v.sqrt();
+                for (v, z) in v.iter_mut().zip(z) {
+                    *v /= s;
+                    *z = v.sqrt();
+                }
             });
         z.push(zp);
     }
     let firefly_mask = replace_fireflies(&mut lin, &mut z, w, h, p.firefly_k as f32);
     let inv_sigma = inverse_noise_sigma(&z, w, h, p.sigma_i as f32);
-    let pad = p.max_window / 2;
-    let kappa = p.kappa;
-    let values: Vec<Padded> = lin
-        .iter()
-        .map(|plane| Padded::map(plane, w, h, pad, |v| to_power(v, kappa)))
-        .collect();
-    drop(lin);
+    // the values the power mean aggregates: v^κ
+    let mut values = lin;
+    if kappa != 1.0 {
+        for plane in values.iter_mut() {
+            plane
+                .rows_mut()
+                .into_par_iter()
+                .for_each(|r| r.iter_mut().for_each(|v| *v = to_power(*v, kappa)));
+        }
+    }
     let input_pass = PassInput {
         values: &values,
         z: &z,

@@ -26,11 +26,20 @@ impl std::ops::AddAssign for Counts {
     }
 }
 
+/// Whether every sample is finite and non-negative (so that [`sanitize`] has nothing to do),
+/// checked in parallel.
+pub fn is_clean(plane: &[f32]) -> bool {
+    plane.par_chunks(1 << 14).all(|c| {
+        c.iter()
+            .fold(true, |ok, v| ok & (v.is_finite() & (*v >= 0.0)))
+    })
+}
+
 /// Writes the cleaned `src` into `out` (same length) and returns what it changed.
 pub fn sanitize(src: &[f32], width: usize, height: usize, m: usize, out: &mut [f32]) -> Counts {
     debug_assert_eq!(src.len(), width * height);
     debug_assert_eq!(out.len(), src.len());
-    if src.iter().all(|v| v.is_finite() && *v >= 0.0) {
+    if is_clean(src) {
         out.copy_from_slice(src);
         return Counts::default();
     }
