@@ -32,7 +32,7 @@ const NOISE_FLOOR: f32 = 1e-4;
 /// The firefly test's spread is at least this fraction of the centre's z value.
 const FIREFLY_RELATIVE_SPREAD: f32 = 0.15;
 /// The first pass uses a fixed window of this side; only the second grows.
-const FIRST_PASS_WINDOW: usize = 5;
+const FIRST_PASS_WINDOW: usize = 7;
 
 /// The power of two nearest below the mean of all samples (1 for a black image).
 ///
@@ -520,11 +520,16 @@ struct Centre<'a, const N: usize, const L: usize> {
 
 impl<const N: usize, const L: usize> Centre<'_, N, L> {
     /// Adds the offsets of one ring: `BORDER` drops neighbours outside the image, `GROW`
-    /// the centres that have stopped growing.
+    /// the centres that have stopped growing; `SQUARES` sums the squared weights (needed
+    /// only while a later ring may still be refused).
     // Lane loops index several arrays in step: that is the shape the compiler vectorises.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
-    fn ring<const BORDER: bool, const GROW: bool>(&self, ring: &[Offset], s: &mut Sums<N, L>) {
+    fn ring<const BORDER: bool, const GROW: bool, const SQUARES: bool>(
+        &self,
+        ring: &[Offset],
+        s: &mut Sums<N, L>,
+    ) {
         let p = self.planes;
         for o in ring {
             let j = self.index.wrapping_add_signed(o.index);
@@ -554,7 +559,9 @@ impl<const N: usize, const L: usize> Centre<'_, N, L> {
                     w *= self.active[k];
                 }
                 s.w[k] += w;
-                s.w2[k] += w * w;
+                if SQUARES {
+                    s.w2[k] += w * w;
+                }
                 for c in 0..N {
                     s.acc[c][k] += w * pn[c][k];
                 }
@@ -648,11 +655,17 @@ fn filter_row<const N: usize, const L: usize, F: Fn(f32) -> f32>(
                     break;
                 }
             }
-            match (inside, growing) {
-                (true, false) => centre.ring::<false, false>(ring, &mut s),
-                (true, true) => centre.ring::<false, true>(ring, &mut s),
-                (false, false) => centre.ring::<true, false>(ring, &mut s),
-                (false, true) => centre.ring::<true, true>(ring, &mut s),
+            // squared weights count only if the effective count is checked after this ring
+            let squares = ri + 1 < p.rings.len() && p.rings.len() > p.r0;
+            match (inside, growing, squares) {
+                (true, false, false) => centre.ring::<false, false, false>(ring, &mut s),
+                (true, false, true) => centre.ring::<false, false, true>(ring, &mut s),
+                (true, true, false) => centre.ring::<false, true, false>(ring, &mut s),
+                (true, true, true) => centre.ring::<false, true, true>(ring, &mut s),
+                (false, false, false) => centre.ring::<true, false, false>(ring, &mut s),
+                (false, false, true) => centre.ring::<true, false, true>(ring, &mut s),
+                (false, true, false) => centre.ring::<true, true, false>(ring, &mut s),
+                (false, true, true) => centre.ring::<true, true, true>(ring, &mut s),
             }
         }
         for (c, o) in out.iter_mut().enumerate() {

@@ -3,7 +3,7 @@
 //! machine (plain f32 arithmetic, no library calls, no fused multiply-add).
 
 /// `exp(−t)` for `t ≥ 0` (larger `t` saturate at `exp(−87)`), relative error below 1e-5
-/// over the range (most of it from rounding `t·log₂e`). Negative `t` are treated as 0.
+/// over the range (about 3e-6 from the polynomial, the rest from rounding `t·log₂e`). Negative `t` are treated as 0.
 #[inline(always)]
 pub fn exp_neg(t: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
@@ -16,12 +16,9 @@ pub fn exp_neg(t: f32) -> f32 {
                     // y's low mantissa bits hold the integer xi: no float-to-int conversion, which the
                     // compiler would not vectorise (its saturating semantics need per-lane checks).
     let i = y.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
-    // 2^f, degree-6 minimax-like Taylor expansion in f·ln2
-    let p = 1.0
-        + f * (std::f32::consts::LN_2
-            + f * (0.240_226_5
-                + f * (0.055_504_11
-                    + f * (0.009_618_129 + f * (0.001_333_355_8 + f * 0.000_154_035_3)))));
+    // 2^f on [-0.5, 0.5]: degree-4 polynomial fitted for the least largest relative error
+    // (2.9e-6), with p(0) = 1 exactly
+    let p = 1.0 + f * (0.693_124_2 + f * (0.240_241 + f * (0.055_906_31 + f * 0.009_582_8)));
     let scale = f32::from_bits(((i + 127) as u32) << 23);
     p * scale
 }

@@ -81,7 +81,7 @@ impl Params {
         min_clean: 48,
         max_window: 9,
         beta: 1.4,
-        sigma_i: 2.0,
+        sigma_i: 2.1,
         kappa: 1.0,
     };
 

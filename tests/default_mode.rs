@@ -245,11 +245,11 @@ fn exposure_invariance_on_a_real_frame() {
 
 /// At the default parameters: PSNR above the best of the four baselines, each tuned over its
 /// grid (the same grid as peers.py), and a lower MAE, in every (scene, spp) cell, for EXR and
-/// PNG input. Issue 4's target is a 1.0 dB margin; two EXR cells (cornell at 16 and 32 spp)
-/// reach +0.96 and +0.97 dB, so this guards a 0.9 dB margin and prints the whole table
+/// PNG input, by at least issue 4's 1.0 dB; prints the whole table
 /// (`cargo test --test default_mode -- --nocapture`).
 #[test]
 fn beats_every_tuned_baseline_in_every_cell() {
+    const MARGIN_DB: f64 = 1.0;
     let mut failures = Vec::new();
     for ext in ["exr", "png"] {
         for scene in ["cornell", "checker"] {
@@ -273,9 +273,9 @@ fn beats_every_tuned_baseline_in_every_cell() {
                     .map(|c| c.scores.mae)
                     .fold(f64::INFINITY, f64::min);
                 println!("{name}: awam {:.2} dB / {:.3}, best baseline {best:.2} dB, lowest MAE {best_mae:.3}, margin {:+.2} dB", awam.psnr, awam.mae, awam.psnr - best);
-                if awam.psnr < best + 0.9 || awam.mae >= best_mae {
+                if awam.psnr < best + MARGIN_DB || awam.mae >= best_mae {
                     failures.push(format!(
-                        "{name}: {:.2} dB vs {best:.2} + 0.9, MAE {:.3} vs {best_mae:.3}",
+                        "{name}: {:.2} dB vs {best:.2} + {MARGIN_DB}, MAE {:.3} vs {best_mae:.3}",
                         awam.psnr, awam.mae
                     ));
                 }
