@@ -692,18 +692,28 @@ enum Isa {
 }
 
 impl Isa {
-    /// The widest this CPU runs.
+    /// The widest this CPU runs, capped by the environment variable `AWAM_MAX_ISA`
+    /// (`base`, `avx2` or `avx512`; read once), for measuring the narrower builds on a wide
+    /// machine. The output is the same whichever is used.
     fn detect() -> Isa {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Isa::Avx512;
+        static CHOSEN: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+        *CHOSEN.get_or_init(|| {
+            let cap = std::env::var("AWAM_MAX_ISA").unwrap_or_default();
+            #[allow(unused_mut)]
+            let mut isa = Isa::Base;
+            #[cfg(target_arch = "x86_64")]
+            {
+                if cap != "base" && std::arch::is_x86_feature_detected!("avx2") {
+                    isa = Isa::Avx2;
+                }
+                if cap != "base" && cap != "avx2" && std::arch::is_x86_feature_detected!("avx512f")
+                {
+                    isa = Isa::Avx512;
+                }
             }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                return Isa::Avx2;
-            }
-        }
-        Isa::Base
+            let _ = cap;
+            isa
+        })
     }
 
     /// All those this CPU runs.

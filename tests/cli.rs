@@ -1,5 +1,5 @@
 //! The real binary in temporary folders: success, every error path, masks, atomic writes,
-//! determinism across thread counts.
+//! determinism across thread counts and instruction sets.
 
 mod common;
 use awam::io;
@@ -306,6 +306,36 @@ fn output_is_byte_identical_for_every_thread_count() {
         assert!(
             outs.windows(2).all(|w| w[0] == w[1]),
             "{name}: outputs differ across thread counts"
+        );
+    }
+}
+
+/// The default mode's filtering kernel is built for several instruction sets (4, 8 and 16
+/// lanes) and picks the widest at run time; `AWAM_MAX_ISA` caps it. Every build must give
+/// the same bytes (on a machine without AVX2 or AVX-512 the caps change nothing and the
+/// test still passes).
+#[test]
+fn output_is_byte_identical_for_every_instruction_set() {
+    let d = tmp();
+    for name in [PNG16, EXR16] {
+        let ext = Path::new(name).extension().unwrap().to_str().unwrap();
+        let mut outs = Vec::new();
+        for isa in ["base", "avx2", "avx512"] {
+            let out = d.path().join(format!("{isa}.{ext}"));
+            let o = std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
+                .args(["denoise", "-q"])
+                .arg(fixture("cornell", name))
+                .arg("-o")
+                .arg(&out)
+                .env("AWAM_MAX_ISA", isa)
+                .output()
+                .unwrap();
+            expect_code(&o, 0);
+            outs.push(fs::read(&out).unwrap());
+        }
+        assert!(
+            outs.windows(2).all(|w| w[0] == w[1]),
+            "{name}: outputs differ across instruction sets"
         );
     }
 }
