@@ -3,7 +3,8 @@
 //! machine (plain f32 arithmetic, no library calls, no fused multiply-add).
 
 /// `exp(−t)` for `t ≥ 0` (larger `t` saturate at `exp(−87)`), relative error below 1e-5
-/// over the range (about 3e-6 from the polynomial, the rest from rounding `t·log₂e`). Negative `t` are treated as 0.
+/// over the range (about 3e-6 from the polynomial, the rest from rounding `t·log₂e`).
+/// Negative `t` are treated as 0.
 #[inline(always)]
 pub fn exp_neg(t: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
