@@ -655,9 +655,11 @@ fn filter_row<const N: usize, const L: usize, F: Fn(f32) -> f32>(
                     break;
                 }
             }
+            // the activity mask matters only once some centre of the group has stopped
+            let masked = growing && centre.active[..n].iter().any(|&a| a == 0.0);
             // squared weights count only if the effective count is checked after this ring
             let squares = ri + 1 < p.rings.len() && p.rings.len() > p.r0;
-            match (inside, growing, squares) {
+            match (inside, masked, squares) {
                 (true, false, false) => centre.ring::<false, false, false>(ring, &mut s),
                 (true, false, true) => centre.ring::<false, false, true>(ring, &mut s),
                 (true, true, false) => centre.ring::<false, true, false>(ring, &mut s),
