@@ -31,6 +31,18 @@ use rayon::prelude::*;
 const NOISE_FLOOR: f32 = 1e-4;
 /// The firefly test's spread is at least this fraction of the centre's z value.
 const FIREFLY_RELATIVE_SPREAD: f32 = 0.15;
+/// The blob firefly test's spread is at least this fraction of the centre's z value.
+const BLOB_RELATIVE_SPREAD: f32 = 0.05;
+/// The noise correlation (see [`noise_correlation`]) at which the blob firefly test starts
+/// and at which it is fully on (white noise gives up to 1.15, Mitsuba's default Gaussian
+/// pixel filter from 1.3).
+const BLOB_CORRELATION: (f32, f32) = (1.2, 1.3);
+/// The noise energy is multiplied by `1 + .1 · (correlation − .0)`, at most `.2`, for the
+/// noise that a wide pixel filter correlates and the stride-one differences underrate.
+/// Chosen on Gaussian-filter re-renders of the cornell and glossy scenes (not shipped;
+/// `fixtures/render.py --rfilter gaussian`), where it turns a 1–4 dB loss to the tuned
+/// baselines into a gain at most spp; the box-filter fixtures are unchanged.
+const CORRELATION_GAIN: (f32, f32, f32) = (1.2, 10.0, 6.0);
 /// The first pass uses a fixed window of this side; only the second grows.
 const FIRST_PASS_WINDOW: usize = 7;
 
@@ -260,119 +272,468 @@ fn firefly_score(c: f32, mut v: [f32; 8]) -> f32 {
     }
 }
 
-/// The membership of each pixel in "firefly": from the score `r` of its luminance (the
-/// mean of the `z` planes) against its eight neighbours (borders replicated), rising from
-/// 0 at r = K to 1 at r = 1.25 K. Returns, per row, the pixels with a membership above 0.
-fn firefly_members(z: &[Vec<f32>], width: usize, height: usize, k: f32) -> Vec<Vec<(usize, f32)>> {
+/// Border of the padded luminance the firefly tests read: the 5×5 window's ring.
+const LUM_PAD: usize = 2;
+
+/// Row `y` (clamped to the image) of the luminance, the mean of the `z` planes, with its
+/// ends repeated [`LUM_PAD`] times, into `out` (`width + 2 LUM_PAD` long).
+fn luminance_row(z: &[Vec<f32>], width: usize, height: usize, y: isize, out: &mut [f32]) {
+    let y = y.clamp(0, height as isize - 1) as usize;
+    let inner = &mut out[LUM_PAD..LUM_PAD + width];
+    inner.fill(0.0);
+    for p in z {
+        for (o, v) in inner.iter_mut().zip(&p[y * width..(y + 1) * width]) {
+            *o += v;
+        }
+    }
     let nc = z.len() as f32;
+    inner.iter_mut().for_each(|o| *o /= nc);
+    let (first, last) = (out[LUM_PAD], out[LUM_PAD + width - 1]);
+    out[..LUM_PAD].fill(first);
+    out[LUM_PAD + width..].fill(last);
+}
+
+/// (dy, dx) of the 16 pixels at Chebyshev distance 2: the ring of a 5×5 window.
+const RING2: [(isize, isize); 16] = [
+    (-2, -2),
+    (-2, -1),
+    (-2, 0),
+    (-2, 1),
+    (-2, 2),
+    (-1, -2),
+    (-1, 2),
+    (0, -2),
+    (0, 2),
+    (1, -2),
+    (1, 2),
+    (2, -2),
+    (2, -1),
+    (2, 0),
+    (2, 1),
+    (2, 2),
+];
+
+/// Median of a sorted slice (mean of the middle two for an even count).
+fn sorted_median(v: &[f32]) -> f32 {
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Batcher's odd-even merge sort for 16 values (63 exchanges).
+const SORT16: [(u8, u8); 63] = [
+    (0, 1),
+    (2, 3),
+    (0, 2),
+    (1, 3),
+    (1, 2),
+    (4, 5),
+    (6, 7),
+    (4, 6),
+    (5, 7),
+    (5, 6),
+    (0, 4),
+    (2, 6),
+    (2, 4),
+    (1, 5),
+    (3, 7),
+    (3, 5),
+    (1, 2),
+    (3, 4),
+    (5, 6),
+    (8, 9),
+    (10, 11),
+    (8, 10),
+    (9, 11),
+    (9, 10),
+    (12, 13),
+    (14, 15),
+    (12, 14),
+    (13, 15),
+    (13, 14),
+    (8, 12),
+    (10, 14),
+    (10, 12),
+    (9, 13),
+    (11, 15),
+    (11, 13),
+    (9, 10),
+    (11, 12),
+    (13, 14),
+    (0, 8),
+    (4, 12),
+    (4, 8),
+    (2, 10),
+    (6, 14),
+    (6, 10),
+    (2, 4),
+    (6, 8),
+    (10, 12),
+    (1, 9),
+    (5, 13),
+    (5, 9),
+    (3, 11),
+    (7, 15),
+    (7, 11),
+    (3, 5),
+    (7, 9),
+    (11, 13),
+    (1, 2),
+    (3, 4),
+    (5, 6),
+    (7, 8),
+    (9, 10),
+    (11, 12),
+    (13, 14),
+];
+
+/// Sorts sixteen values with [`SORT16`], min/max only (no branches).
+#[inline(always)]
+fn sort16(v: &mut [f32; 16]) {
+    for &(a, b) in &SORT16 {
+        let (a, b) = (a as usize, b as usize);
+        let (lo, hi) = (v[a].min(v[b]), v[a].max(v[b]));
+        v[a] = lo;
+        v[b] = hi;
+    }
+}
+
+/// The score of a blob firefly: a local maximum `c` of the luminance whose 3×3 core stands
+/// out from the 16-pixel ring around it, `(c − q) / max(1.4826 MAD, 0.15 c)` with q the
+/// ring's second-largest value (so that one bright ring pixel, another firefly, does not
+/// vouch for it, while an edge or a line through the window, which crosses the ring at
+/// least twice, does). A reconstruction filter wider than a pixel (Gaussian,
+/// Blackman-Harris) spreads one bright sample over up to 3×3 pixels, which the eight
+/// neighbours of the leave-one-out test then vouch for; the ring does not.
+fn blob_score(c: f32, mut ring: [f32; 16]) -> f32 {
+    sort16(&mut ring);
+    let q = ring[14];
+    if c <= q {
+        return 0.0;
+    }
+    let med = sorted_median(&ring);
+    let mut dev = ring.map(|v| (v - med).abs());
+    sort16(&mut dev);
+    let spread = (1.4826 * sorted_median(&dev)).max(BLOB_RELATIVE_SPREAD * c) + NOISE_FLOOR;
+    (c - q) / spread
+}
+
+/// The leave-one-out membership of each pixel of a row in "firefly", from the row and the
+/// rows above and below (each `out.len() + 2` long, ends repeated).
+fn single_scores(up: &[f32], mid: &[f32], down: &[f32], out: &mut [f32], k: f32) {
+    let n = out.len();
+    // the lengths, stated once, let the loop run without bounds checks and vectorise
+    let (up, mid, down) = (&up[..n + 2], &mid[..n + 2], &down[..n + 2]);
+    for (x, m) in out.iter_mut().enumerate() {
+        let v = [
+            up[x],
+            up[x + 1],
+            up[x + 2],
+            mid[x],
+            mid[x + 2],
+            down[x],
+            down[x + 1],
+            down[x + 2],
+        ];
+        *m = ((firefly_score(mid[x + 1], v) - k) / (0.25 * k)).clamp(0.0, 1.0);
+    }
+}
+
+/// 1 where a pixel of a row may be a blob firefly's centre, else 0: a local maximum of its
+/// 3×3 whose 16-pixel ring has at most one value within `near · c` of its value c (a
+/// necessary condition for [`blob_score`] to exceed K). `rows` are the rows y−2 … y+2,
+/// each `out.len() + 4` long (ends repeated twice).
+fn blob_candidates(rows: [&[f32]; 5], out: &mut [f32], near: f32) {
+    let n = out.len();
+    let rows = rows.map(|r| &r[..n + 4]);
+    for (x, b) in out.iter_mut().enumerate() {
+        let c = rows[2][x + 2];
+        let mut local_max = true;
+        for (dy, dx) in [
+            (1, 1),
+            (1, 2),
+            (1, 3),
+            (2, 1),
+            (2, 3),
+            (3, 1),
+            (3, 2),
+            (3, 3),
+        ] {
+            local_max &= rows[dy][x + dx] <= c;
+        }
+        let (mut q1, mut q2) = (f32::NEG_INFINITY, f32::NEG_INFINITY);
+        for &(dy, dx) in &RING2 {
+            let v = rows[(dy + 2) as usize][(x as isize + dx + 2) as usize];
+            q2 = q2.max(q1.min(v));
+            q1 = q1.max(v);
+        }
+        *b = if local_max && c - q2 > near * c {
+            1.0
+        } else {
+            0.0
+        };
+    }
+}
+
+/// What the firefly tests found in one row: single pixels `(index, membership)` and blob
+/// centres `(index, membership)`.
+type RowMembers = (Vec<(usize, f32)>, Vec<(usize, f32)>);
+
+/// The membership of each pixel in "firefly", from two scores of its luminance, each rising
+/// from 0 at K to 1 at 1.25 K: the leave-one-out score against its eight neighbours
+/// ([`firefly_score`]) and, for a local maximum, the blob score against the 5×5 ring
+/// ([`blob_score`]). Returns, per row, the pixels and blob centres with a membership above 0.
+fn firefly_members(
+    z: &[Vec<f32>],
+    width: usize,
+    height: usize,
+    k: f32,
+    blobs: bool,
+) -> Vec<RowMembers> {
+    let stride = width + 2 * LUM_PAD;
+    let ramp = |score: f32| ((score - k) / (0.25 * k)).clamp(0.0, 1.0);
     (0..height)
         .into_par_iter()
         .map_init(
             || {
                 (
-                    vec![0f32; 3 * (width + 2)],
-                    vec![0f32; width + 2],
                     vec![0f32; width],
+                    vec![0f32; width],
+                    vec![0f32; (2 * LUM_PAD + 1) * stride],
                 )
             },
-            |(lum, plane_row, member), y| {
-                // the luminance of rows y-1, y, y+1, ends repeated
-                lum.iter_mut().for_each(|v| *v = 0.0);
-                for p in z {
-                    for (r, l) in lum.chunks_exact_mut(width + 2).enumerate() {
-                        replicated_row(p, width, height, y as isize + r as isize - 1, plane_row);
-                        l.iter_mut()
-                            .zip(plane_row.iter())
-                            .for_each(|(l, v)| *l += v);
+            |(member, peak, lum), y| {
+                // the luminance of rows y-2 … y+2
+                for (r, out) in lum.chunks_exact_mut(stride).enumerate() {
+                    luminance_row(z, width, height, y as isize + r as isize - 2, out);
+                }
+                let lum = &*lum;
+                let at = |dy: isize, dx: isize, x: usize| {
+                    lum[(LUM_PAD as isize + dy) as usize * stride
+                        + ((x + LUM_PAD) as isize + dx) as usize]
+                };
+                let row = |dy: isize| {
+                    let start = (LUM_PAD as isize + dy) as usize * stride + LUM_PAD - 1;
+                    &lum[start..start + width + 2]
+                };
+                let (up, mid, down) = (row(-1), row(0), row(1));
+                single_scores(up, mid, down, member, k);
+                // Blob centres: a cheap necessary condition first, over the row (a local
+                // maximum whose ring has at most one value within 0.9 · 0.15 K c of it),
+                // then the full score where it holds.
+                let near = 0.9 * BLOB_RELATIVE_SPREAD * k;
+                if blobs {
+                    let five: [&[f32]; 5] =
+                        std::array::from_fn(|r| &lum[r * stride..(r + 1) * stride]);
+                    blob_candidates(five, peak, near);
+                } else {
+                    peak.iter_mut().for_each(|b| *b = 0.0);
+                }
+                for (x, b) in peak.iter_mut().enumerate() {
+                    if *b > 0.0 {
+                        let ring = RING2.map(|(dy, dx)| at(dy, dx, x));
+                        *b = ramp(blob_score(mid[x + 1], ring));
                     }
                 }
-                lum.iter_mut().for_each(|v| *v /= nc);
-                let (up, rest) = lum.split_at(width + 2);
-                let (mid, down) = rest.split_at(width + 2);
-                for (x, m) in member.iter_mut().enumerate() {
-                    let v = [
-                        up[x],
-                        up[x + 1],
-                        up[x + 2],
-                        mid[x],
-                        mid[x + 2],
-                        down[x],
-                        down[x + 1],
-                        down[x + 2],
-                    ];
-                    let score = firefly_score(mid[x + 1], v);
-                    *m = ((score - k) / (0.25 * k)).clamp(0.0, 1.0);
-                }
-                member
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, &m)| m > 0.0)
-                    .map(|(x, &m)| (y * width + x, m))
-                    .collect()
+                let list = |v: &[f32]| -> Vec<(usize, f32)> {
+                    v.iter()
+                        .enumerate()
+                        .filter(|(_, &m)| m > 0.0)
+                        .map(|(x, &m)| (y * width + x, m))
+                        .collect()
+                };
+                (list(member), list(peak))
             },
         )
         .collect()
 }
 
-/// Leave-one-out firefly replacement on linear planes `lin` with compressed planes `z`:
-/// a pixel moves towards the per-channel median of its eight neighbours by its membership
-/// in "firefly". Returns the firefly mask (255 where the membership is at least 0.5).
+/// Firefly replacement on linear planes `lin` with compressed planes `z`: a single firefly
+/// moves towards the per-channel median of its eight neighbours, and every sample of a blob
+/// firefly's 3×3 core that is above the per-channel median of the blob's 16-pixel ring
+/// moves towards it, both by their membership in "firefly" (where both apply, the lower
+/// value wins). Returns the firefly mask (255 where a pixel moved with a membership of at
+/// least 0.5).
 fn replace_fireflies(
     lin: &mut [Padded],
     z: &mut [Vec<f32>],
     width: usize,
     height: usize,
     k: f32,
+    blob_w: f32,
 ) -> Vec<u8> {
-    let members: Vec<(usize, f32)> = firefly_members(z, width, height, k)
+    let (singles, blobs): (Vec<_>, Vec<_>) = firefly_members(z, width, height, k, blob_w > 0.0)
+        .into_iter()
+        .unzip();
+    let singles: Vec<(usize, f32)> = singles.into_iter().flatten().collect();
+    let blobs: Vec<(usize, f32)> = blobs
         .into_iter()
         .flatten()
+        .map(|(i, m)| (i, m * blob_w))
+        .filter(|b| b.1 > 0.0)
         .collect();
-    let nc = lin.len();
-    let replaced: Vec<(usize, Vec<f32>)> = members
+    let lin_ro: &[Padded] = lin;
+    // (pixel, membership, new value per channel), from the original values
+    let mut moves: Vec<(usize, f32, Vec<f32>)> = singles
         .par_iter()
         .map(|&(i, m)| {
             let (x, y) = (i % width, i / width);
-            let mut vals = Vec::with_capacity(nc);
-            let mut nb = [0f32; 8];
-            for p in lin.iter() {
-                let mut count = 0;
-                for yy in y.saturating_sub(1)..(y + 2).min(height) {
-                    for xx in x.saturating_sub(1)..(x + 2).min(width) {
-                        if yy != y || xx != x {
-                            nb[count] = p.data[p.at(xx, yy)];
-                            count += 1;
+            let vals = lin_ro
+                .iter()
+                .map(|p| {
+                    let mut nb = [0f32; 8];
+                    let mut count = 0;
+                    for yy in y.saturating_sub(1)..(y + 2).min(height) {
+                        for xx in x.saturating_sub(1)..(x + 2).min(width) {
+                            if yy != y || xx != x {
+                                nb[count] = p.data[p.at(xx, yy)];
+                                count += 1;
+                            }
                         }
                     }
-                }
-                let med = median_small(&mut nb[..count]);
-                vals.push((1.0 - m) * p.data[p.at(x, y)] + m * med);
-            }
-            (i, vals)
+                    let med = median_small(&mut nb[..count]);
+                    (1.0 - m) * p.data[p.at(x, y)] + m * med
+                })
+                .collect();
+            (i, m, vals)
         })
         .collect();
-    for (i, vals) in replaced {
+    let blob_moves: Vec<Vec<(usize, f32, Vec<f32>)>> = blobs
+        .par_iter()
+        .map(|&(i, m)| {
+            let (x, y) = ((i % width) as isize, (i / width) as isize);
+            let clamp = |x: isize, y: isize| {
+                (
+                    x.clamp(0, width as isize - 1) as usize,
+                    y.clamp(0, height as isize - 1) as usize,
+                )
+            };
+            let medians: Vec<f32> = lin_ro
+                .iter()
+                .map(|p| {
+                    let mut ring = RING2.map(|(dy, dx)| {
+                        let (xx, yy) = clamp(x + dx, y + dy);
+                        p.data[p.at(xx, yy)]
+                    });
+                    ring.sort_unstable_by(f32::total_cmp);
+                    sorted_median(&ring)
+                })
+                .collect();
+            let mut out = Vec::new();
+            for yy in (y - 1).max(0)..(y + 2).min(height as isize) {
+                for xx in (x - 1).max(0)..(x + 2).min(width as isize) {
+                    let (xx, yy) = (xx as usize, yy as usize);
+                    let vals: Vec<f32> = lin_ro
+                        .iter()
+                        .zip(&medians)
+                        .map(|(p, &med)| {
+                            let v = p.data[p.at(xx, yy)];
+                            v - m * (v - med).max(0.0)
+                        })
+                        .collect();
+                    out.push((yy * width + xx, m, vals));
+                }
+            }
+            out
+        })
+        .collect();
+    moves.extend(blob_moves.into_iter().flatten());
+    // where several moves meet, the lowest value of each channel and the largest membership
+    moves.sort_by_key(|mv| mv.0);
+    let mut mask = vec![0u8; width * height];
+    let mut j = 0;
+    while j < moves.len() {
+        let i = moves[j].0;
+        let mut vals = moves[j].2.clone();
+        let mut m = moves[j].1;
+        let mut e = j + 1;
+        while e < moves.len() && moves[e].0 == i {
+            for (v, w) in vals.iter_mut().zip(&moves[e].2) {
+                *v = v.min(*w);
+            }
+            m = m.max(moves[e].1);
+            e += 1;
+        }
+        let (x, y) = (i % width, i / width);
+        let mut moved = false;
         for (c, v) in vals.into_iter().enumerate() {
-            let j = lin[c].at(i % width, i / width);
-            lin[c].data[j] = v;
+            let idx = lin[c].at(x, y);
+            moved |= v != lin[c].data[idx];
+            lin[c].data[idx] = v;
             z[c][i] = v.sqrt();
         }
-    }
-    let mut mask = vec![0u8; width * height];
-    for &(i, m) in &members {
-        if m >= 0.5 {
+        if moved && m >= 0.5 {
             mask[i] = 255;
         }
+        j = e;
     }
     mask
+}
+
+/// How much the noise is correlated between neighbouring pixels: over a grid of every
+/// fourth pixel, the smallest directional second-difference energy at a stride of two
+/// pixels against the same at a stride of one, as the ratio of their sums over the half of
+/// the samples with the lowest total (the flattest, where noise rather than texture makes
+/// the differences; a selection symmetric in the two, so white noise stays near 1); at
+/// least 1. White noise (a box pixel filter) gives 1.0–1.15 on the fixtures; Mitsuba's
+/// default Gaussian pixel filter, which spreads each sample over about 3×3 pixels and damps
+/// the stride-one differences, 1.3–1.55.
+fn noise_correlation(z: &[Vec<f32>], width: usize, height: usize) -> f32 {
+    const STEP: usize = 4;
+    if width < 5 || height < 5 {
+        return 1.0;
+    }
+    let energy = |x: usize, y: usize, s: usize| -> f32 {
+        let mut best = f32::INFINITY;
+        for (dy, dx) in [(0isize, 1isize), (1, 0), (1, 1), (1, -1)] {
+            let (dy, dx) = (dy * s as isize, dx * s as isize);
+            let (xa, ya) = ((x as isize - dx) as usize, (y as isize - dy) as usize);
+            let (xb, yb) = ((x as isize + dx) as usize, (y as isize + dy) as usize);
+            let mut e = 0f32;
+            for p in z {
+                let d = p[y * width + x] - 0.5 * (p[ya * width + xa] + p[yb * width + xb]);
+                e += d * d;
+            }
+            best = best.min(e);
+        }
+        best
+    };
+    let rows: Vec<usize> = (2..height - 2).step_by(STEP).collect();
+    let mut pairs: Vec<(f32, f32)> = rows
+        .par_iter()
+        .flat_map_iter(|&y| {
+            (2..width - 2)
+                .step_by(STEP)
+                .map(move |x| (energy(x, y, 1), energy(x, y, 2)))
+        })
+        .collect();
+    let keep = (pairs.len() / 2).max(1);
+    pairs.select_nth_unstable_by(keep - 1, |a, b| (a.0 + a.1).total_cmp(&(b.0 + b.1)));
+    let (one, two) = pairs[..keep].iter().fold((0f64, 0f64), |(a, b), p| {
+        (a + f64::from(p.0), b + f64::from(p.1))
+    });
+    if one.is_nan() || one <= 0.0 {
+        return 1.0;
+    }
+    ((two / one) as f32).clamp(1.0, 4.0)
 }
 
 /// Local noise level in z units: the RMS over a 7×7 window of the smallest of the four
 /// directional second differences (horizontal, vertical, both diagonals), borders
 /// replicated. An edge or a line leaves at least one direction along it nearly flat, so
-/// texture does not pass for noise; Monte Carlo noise raises all four. Returns
+/// texture does not pass for noise; Monte Carlo noise raises all four. The energy is
+/// multiplied by `gain` (for correlated noise, see [`CORRELATION_GAIN`]). Returns
 /// `1 / (σ_I · (level + floor))` per pixel.
-fn inverse_noise_sigma(z: &[Vec<f32>], width: usize, height: usize, sigma_i: f32) -> Vec<f32> {
+fn inverse_noise_sigma(
+    z: &[Vec<f32>],
+    width: usize,
+    height: usize,
+    sigma_i: f32,
+    gain: f32,
+) -> Vec<f32> {
     let nc = z.len() as f32;
     let mut e2 = vec![0f32; width * height];
     e2.par_chunks_mut(width).enumerate().for_each_init(
@@ -407,7 +768,7 @@ fn inverse_noise_sigma(z: &[Vec<f32>], width: usize, height: usize, sigma_i: f32
                     .min(acc[width + x])
                     .min(acc[2 * width + x])
                     .min(acc[3 * width + x]);
-                *o = best / nc;
+                *o = gain * best / nc;
             }
         },
     );
@@ -656,7 +1017,7 @@ fn filter_row<const N: usize, const L: usize, F: Fn(f32) -> f32>(
                 }
             }
             // the activity mask matters only once some centre of the group has stopped
-            let masked = growing && centre.active[..n].iter().any(|&a| a == 0.0);
+            let masked = growing && centre.active[..n].contains(&0.0);
             // squared weights count only if the effective count is checked after this ring
             let squares = ri + 1 < p.rings.len() && p.rings.len() > p.r0;
             match (inside, masked, squares) {
@@ -954,8 +1315,16 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
             });
         z.push(zp);
     }
-    let firefly_mask = replace_fireflies(&mut lin, &mut z, w, h, p.firefly_k as f32);
-    let inv_sigma = inverse_noise_sigma(&z, w, h, p.sigma_i as f32);
+    let rho = noise_correlation(&z, w, h);
+    // A wide pixel filter spreads fireflies into blobs: the blob test comes in with the
+    // correlation, from none at BLOB_CORRELATION.0 to full at .1.
+    let blob_w =
+        ((rho - BLOB_CORRELATION.0) / (BLOB_CORRELATION.1 - BLOB_CORRELATION.0)).clamp(0.0, 1.0);
+    let firefly_mask = replace_fireflies(&mut lin, &mut z, w, h, p.firefly_k as f32, blob_w);
+    // ... and damps the stride-one differences the noise level is measured by.
+    let gain =
+        (1.0 + CORRELATION_GAIN.1 * (rho - CORRELATION_GAIN.0).max(0.0)).min(CORRELATION_GAIN.2);
+    let inv_sigma = inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
     // the values the power mean aggregates: v^κ
     let mut values = lin;
     if kappa != 1.0 {
@@ -1253,10 +1622,47 @@ mod tests {
     }
 
     #[test]
+    fn noise_correlation_tells_white_from_filtered_noise() {
+        let (width, height) = (96, 80);
+        let white = planes(width, height, 3, 21);
+        // the same noise through a 3x3 binomial filter, as a wide pixel filter would
+        let blurred: Vec<Vec<f32>> = white
+            .iter()
+            .map(|p| {
+                let at = |x: isize, y: isize| {
+                    p[y.clamp(0, height as isize - 1) as usize * width
+                        + x.clamp(0, width as isize - 1) as usize]
+                };
+                (0..width * height)
+                    .map(|i| {
+                        let (x, y) = ((i % width) as isize, (i / width) as isize);
+                        let mut s = 0.0;
+                        for dy in -1..=1isize {
+                            for dx in -1..=1isize {
+                                let w = [1.0, 2.0, 1.0][(dx + 1) as usize]
+                                    * [1.0, 2.0, 1.0][(dy + 1) as usize];
+                                s += w * at(x + dx, y + dy);
+                            }
+                        }
+                        s / 16.0
+                    })
+                    .collect()
+            })
+            .collect();
+        let (rw, rb) = (
+            noise_correlation(&white, width, height),
+            noise_correlation(&blurred, width, height),
+        );
+        assert!(rw < 1.2, "white noise: {rw}");
+        assert!(rb > BLOB_CORRELATION.1, "filtered noise: {rb}");
+        assert_eq!(noise_correlation(&white, 4, 4), 1.0);
+    }
+
+    #[test]
     fn noise_sigma_matches_slow_twin() {
         let (width, height) = (23, 17);
         let z = planes(width, height, 3, 11);
-        let got = inverse_noise_sigma(&z, width, height, 2.0);
+        let got = inverse_noise_sigma(&z, width, height, 2.0, 1.5);
         let at = |p: &[f32], x: isize, y: isize| {
             p[y.clamp(0, height as isize - 1) as usize * width
                 + x.clamp(0, width as isize - 1) as usize]
@@ -1285,7 +1691,7 @@ mod tests {
                         count += 1.0;
                     }
                 }
-                let want = 1.0 / (2.0 * ((sum / count).sqrt() + f64::from(NOISE_FLOOR)));
+                let want = 1.0 / (2.0 * ((1.5 * sum / count).sqrt() + f64::from(NOISE_FLOOR)));
                 let g = f64::from(got[y as usize * width + x as usize]);
                 assert!(
                     (g - want).abs() <= 1e-5 * want,

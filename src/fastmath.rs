@@ -2,14 +2,19 @@
 //! compiler can vectorise them and so that they give the same bits on every IEEE-754
 //! machine (plain f32 arithmetic, no library calls, no fused multiply-add).
 
-/// `exp(−t)` for `t ≥ 0` (larger `t` saturate at `exp(−87)`), relative error below 1e-5
+/// `exp(−t)` for `t ≥ 0` (larger `t` saturate at `exp(−43)` ≈ 2e-19, whose square is
+/// still a normal f32, so that sums of weights and squared weights never meet subnormal
+/// numbers, which cost a hundred cycles each on x86), relative error below 1e-5
 /// over the range (about 3e-6 from the polynomial, the rest from rounding `t·log₂e`).
 /// Negative `t` are treated as 0.
+/// Where [`exp_neg`] saturates.
+pub const SATURATION: f32 = 43.0;
+
 #[inline(always)]
 pub fn exp_neg(t: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
-    let t = t.clamp(0.0, 87.0);
+    let t = t.clamp(0.0, SATURATION);
     let x = -t * LOG2E;
     let y = x + ROUND;
     let xi = y - ROUND;
@@ -32,7 +37,7 @@ mod tests {
     fn matches_std_exp() {
         let mut worst: f32 = 0.0;
         let mut t = 0.0f32;
-        while t < 87.0 {
+        while t < SATURATION {
             let e = (-t).exp();
             let rel = ((exp_neg(t) - e) / e).abs();
             worst = worst.max(rel);
@@ -41,7 +46,11 @@ mod tests {
         assert!(worst < 1e-5, "worst relative error {worst}");
         assert_eq!(exp_neg(0.0), 1.0);
         assert_eq!(exp_neg(-3.0), 1.0);
-        assert!(exp_neg(1e9) > 0.0 && exp_neg(1e9) < 1e-37);
+        // saturated: the same tiny normal value from SATURATION on, its square normal too
+        let floor = exp_neg(SATURATION);
+        assert_eq!(exp_neg(1e9), floor);
+        assert_eq!(exp_neg(SATURATION + 10.0), floor);
+        assert!(floor < 1e-18 && (floor * floor).is_normal());
         // monotone on a fine grid
         let mut prev = 2.0;
         for i in 0..100_000 {

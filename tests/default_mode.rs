@@ -287,3 +287,108 @@ fn beats_every_tuned_baseline_in_every_cell() {
         "cells missing the target: {failures:#?}"
     );
 }
+
+/// A render through a pixel filter wider than a pixel (`fixtures/cornell_gaussian`:
+/// Mitsuba's default Gaussian) has correlated noise and fireflies spread into blobs. The
+/// default mode must still beat every tuned baseline there (by any margin: issue 4's 1 dB
+/// is for the box-filtered fixtures) and have the lowest MAE.
+#[test]
+fn wide_pixel_filter_render_beats_every_tuned_baseline() {
+    let scene = "cornell_gaussian";
+    let reference = read(scene, "cornell_gaussian_ref.exr");
+    let mut failures = Vec::new();
+    for spp in [4, 16] {
+        let name = format!("{scene}_{spp:04}spp.exr");
+        let input = read(scene, &name);
+        let cells = compare(&input, &reference, &all_methods(Params::DEFAULT), true).unwrap();
+        let awam = cells.iter().find(|c| c.method == "awam").unwrap().scores;
+        let baselines: Vec<_> = cells
+            .iter()
+            .filter(|c| c.method != "awam" && c.method != "noisy")
+            .collect();
+        let best = baselines
+            .iter()
+            .map(|c| c.scores.psnr)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let best_mae = baselines
+            .iter()
+            .map(|c| c.scores.mae)
+            .fold(f64::INFINITY, f64::min);
+        println!(
+            "{name}: awam {:.2} dB / {:.3}, best baseline {best:.2} dB, lowest MAE {best_mae:.3}, margin {:+.2} dB",
+            awam.psnr,
+            awam.mae,
+            awam.psnr - best
+        );
+        if awam.psnr <= best || awam.mae >= best_mae {
+            failures.push(format!(
+                "{name}: {:.2} dB vs {best:.2}, MAE {:.3} vs {best_mae:.3}",
+                awam.psnr, awam.mae
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// Fireflies spread by a Gaussian pixel filter (a 20x peak and its 3x3 footprint) into the
+/// Gaussian-filtered fixture are removed: on average at most 10% of the inserted energy
+/// survives in the footprint.
+#[test]
+fn blob_fireflies_are_removed_in_the_wide_filter_fixture() {
+    let input = read("cornell_gaussian", "cornell_gaussian_0016spp.exr").image;
+    let mut rng = Rng(7);
+    let (w, h) = (input.width, input.height);
+    let spots: Vec<(usize, usize)> = (0..40)
+        .map(|_| (3 + rng.below(w - 6), 3 + rng.below(h - 6)))
+        .collect();
+    // footprint weights of one sample at a pixel centre through exp(-2 d^2)
+    let weight = |dx: i32, dy: i32| (-2.0 * (dx * dx + dy * dy) as f32).exp();
+    let mut with = input.clone();
+    let mut inserted = vec![0f64; spots.len()];
+    for (s, &(x, y)) in spots.iter().enumerate() {
+        for plane in with.color.iter_mut() {
+            let mut sum = 0.0;
+            for dy in -1i32..=1 {
+                for dx in -1i32..=1 {
+                    if dx != 0 || dy != 0 {
+                        sum += plane[(y as i32 + dy) as usize * w + (x as i32 + dx) as usize];
+                    }
+                }
+            }
+            let peak = 20.0 * (sum / 8.0).max(0.01);
+            for dy in -1i32..=1 {
+                for dx in -1i32..=1 {
+                    let e = peak * weight(dx, dy);
+                    plane[(y as i32 + dy) as usize * w + (x as i32 + dx) as usize] += e;
+                    inserted[s] += f64::from(e);
+                }
+            }
+        }
+    }
+    let base = awam::denoise::denoise(&input, &Params::DEFAULT)
+        .unwrap()
+        .image;
+    let out = awam::denoise::denoise(&with, &Params::DEFAULT)
+        .unwrap()
+        .image;
+    let mut shares = Vec::new();
+    for (s, &(x, y)) in spots.iter().enumerate() {
+        let mut left = 0f64;
+        for (po, pb) in out.color.iter().zip(&base.color) {
+            for dy in -1i32..=1 {
+                for dx in -1i32..=1 {
+                    let i = (y as i32 + dy) as usize * w + (x as i32 + dx) as usize;
+                    left += f64::from(po[i] - pb[i]).max(0.0);
+                }
+            }
+        }
+        shares.push(left / inserted[s]);
+    }
+    let mean = shares.iter().sum::<f64>() / shares.len() as f64;
+    let worst = shares.iter().cloned().fold(0.0, f64::max);
+    println!("blob fireflies: mean surviving share {mean:.3}, worst {worst:.3}");
+    assert!(
+        mean <= 0.10,
+        "mean surviving share {mean:.3} (worst {worst:.3})"
+    );
+}
