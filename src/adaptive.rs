@@ -506,9 +506,11 @@ fn firefly_members(
                 )
             },
             |(member, peak, lum), y| {
-                // the luminance of rows y-2 … y+2
+                // the luminance of rows y-2 … y+2 (y-1 … y+1 without the blob test)
                 for (r, out) in lum.chunks_exact_mut(stride).enumerate() {
-                    luminance_row(z, width, height, y as isize + r as isize - 2, out);
+                    if blobs || (1..=3).contains(&r) {
+                        luminance_row(z, width, height, y as isize + r as isize - 2, out);
+                    }
                 }
                 let lum = &*lum;
                 let at = |dy: isize, dx: isize, x: usize| {
