@@ -10,6 +10,9 @@
 //! - **Fireflies** are judged leave-one-out: the centre against the median and MAD of its
 //!   eight neighbours (in z, on luminance), so a firefly cannot inflate its own spread; the
 //!   membership is graded and the replacement is the neighbours' per-channel median.
+//! - **Correlated noise.** One number per image tells whether the renderer's pixel filter
+//!   is wider than a pixel (`noise_correlation`); if so, fireflies spread into blobs are
+//!   caught against the ring of a 5×5 window, and the noise level is raised.
 //! - **Fuzzy noise membership.** Every pixel is filtered; the centre takes part in its own
 //!   aggregate with the photometric membership of being "clean" (its distance to the guide).
 //! - **Robust photometric reference.** Weights compare the neighbours of a pre-filtered
@@ -17,7 +20,8 @@
 //!   multiple of the local noise level.
 //! - **Growth by effective count.** The window grows ring by ring while (Σw)²/Σw² is below
 //!   `min_clean`, up to `max_window`.
-//! - Two passes; colour channels share one set of weights (L1 colour distance).
+//! - Two passes (7×7, then 5×5 growing to 9×9); colour channels share one set of weights
+//!   (L1 colour distance).
 
 use crate::denoise::{Denoised, Report};
 use crate::error::Result;
