@@ -38,8 +38,8 @@ const FIREFLY_RELATIVE_SPREAD: f32 = 0.15;
 /// The blob firefly test's spread is at least this fraction of the centre's z value.
 const BLOB_RELATIVE_SPREAD: f32 = 0.05;
 /// The noise correlation (see [`noise_correlation`]) at which the blob firefly test starts
-/// and at which it is fully on (white noise gives up to 1.15, Mitsuba's default Gaussian
-/// pixel filter from 1.3).
+/// and at which it is fully on (the box-filtered fixtures give up to 1.21, Mitsuba's
+/// default Gaussian pixel filter from 1.3).
 const BLOB_CORRELATION: (f32, f32) = (1.2, 1.3);
 /// The noise energy is multiplied by `1 + .1 · (correlation − .0)`, at most `.2`, for the
 /// noise that a wide pixel filter correlates and the stride-one differences underrate.
@@ -684,9 +684,9 @@ fn replace_fireflies(
 /// pixels against the same at a stride of one, as the ratio of their sums over the half of
 /// the samples with the lowest total (the flattest, where noise rather than texture makes
 /// the differences; a selection symmetric in the two, so white noise stays near 1); at
-/// least 1. White noise (a box pixel filter) gives 1.0–1.15 on the fixtures; Mitsuba's
-/// default Gaussian pixel filter, which spreads each sample over about 3×3 pixels and damps
-/// the stride-one differences, 1.3–1.55.
+/// least 1. The box-filtered fixtures give 1.0–1.21 (texture raises it a little);
+/// Mitsuba's default Gaussian pixel filter, which spreads each sample over about 3×3 pixels
+/// and damps the stride-one differences, 1.3–1.55.
 fn noise_correlation(z: &[Vec<f32>], width: usize, height: usize) -> f32 {
     const STEP: usize = 4;
     if width < 5 || height < 5 {
