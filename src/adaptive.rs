@@ -43,9 +43,10 @@ const BLOB_RELATIVE_SPREAD: f32 = 0.05;
 const BLOB_CORRELATION: (f32, f32) = (1.2, 1.3);
 /// The noise energy is multiplied by `1 + .1 · (correlation − .0)`, at most `.2`, for the
 /// noise that a wide pixel filter correlates and the stride-one differences underrate.
-/// Chosen on Gaussian-filter re-renders of the cornell and glossy scenes (not shipped;
-/// `fixtures/render.py --rfilter gaussian`), where it turns a 1–4 dB loss to the tuned
-/// baselines into a gain at most spp; the box-filter fixtures are unchanged.
+/// Chosen on Gaussian-filter re-renders of the cornell and glossy scenes at 2–32 spp
+/// (`fixtures/render.py --rfilter gaussian`; cornell at 4 and 16 spp is shipped as
+/// `fixtures/cornell_gaussian`), where with the blob test it turns a 1–4 dB loss to the
+/// tuned baselines into a small gain in every cell.
 const CORRELATION_GAIN: (f32, f32, f32) = (1.2, 10.0, 6.0);
 /// The first pass uses a fixed window of this side; only the second grows.
 const FIRST_PASS_WINDOW: usize = 7;
