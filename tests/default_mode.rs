@@ -243,6 +243,22 @@ fn exposure_invariance_on_a_real_frame() {
     }
 }
 
+/// awam's scores in one row of `compare`, the best baseline PSNR and the lowest baseline MAE.
+fn awam_and_best_baseline(cells: &[awam::eval::Cell]) -> (awam::metrics::Scores, f64, f64) {
+    let awam = cells.iter().find(|c| c.method == "awam").unwrap().scores;
+    let baselines = cells
+        .iter()
+        .filter(|c| c.method != "awam" && c.method != "noisy");
+    let best = baselines
+        .clone()
+        .map(|c| c.scores.psnr)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let best_mae = baselines
+        .map(|c| c.scores.mae)
+        .fold(f64::INFINITY, f64::min);
+    (awam, best, best_mae)
+}
+
 /// At the default parameters: PSNR above the best of the four baselines, each tuned over its
 /// grid (the same grid as peers.py), and a lower MAE, in every (scene, spp) cell, for EXR and
 /// PNG input, by at least issue 4's 1.0 dB; prints the whole table
@@ -259,19 +275,7 @@ fn beats_every_tuned_baseline_in_every_cell() {
                 let input = read(scene, &name);
                 let cells =
                     compare(&input, &reference, &all_methods(Params::DEFAULT), true).unwrap();
-                let awam = cells.iter().find(|c| c.method == "awam").unwrap().scores;
-                let baselines: Vec<_> = cells
-                    .iter()
-                    .filter(|c| c.method != "awam" && c.method != "noisy")
-                    .collect();
-                let best = baselines
-                    .iter()
-                    .map(|c| c.scores.psnr)
-                    .fold(f64::NEG_INFINITY, f64::max);
-                let best_mae = baselines
-                    .iter()
-                    .map(|c| c.scores.mae)
-                    .fold(f64::INFINITY, f64::min);
+                let (awam, best, best_mae) = awam_and_best_baseline(&cells);
                 println!("{name}: awam {:.2} dB / {:.3}, best baseline {best:.2} dB, lowest MAE {best_mae:.3}, margin {:+.2} dB", awam.psnr, awam.mae, awam.psnr - best);
                 if awam.psnr < best + MARGIN_DB || awam.mae >= best_mae {
                     failures.push(format!(
@@ -301,19 +305,7 @@ fn wide_pixel_filter_render_beats_every_tuned_baseline() {
         let name = format!("{scene}_{spp:04}spp.exr");
         let input = read(scene, &name);
         let cells = compare(&input, &reference, &all_methods(Params::DEFAULT), true).unwrap();
-        let awam = cells.iter().find(|c| c.method == "awam").unwrap().scores;
-        let baselines: Vec<_> = cells
-            .iter()
-            .filter(|c| c.method != "awam" && c.method != "noisy")
-            .collect();
-        let best = baselines
-            .iter()
-            .map(|c| c.scores.psnr)
-            .fold(f64::NEG_INFINITY, f64::max);
-        let best_mae = baselines
-            .iter()
-            .map(|c| c.scores.mae)
-            .fold(f64::INFINITY, f64::min);
+        let (awam, best, best_mae) = awam_and_best_baseline(&cells);
         println!(
             "{name}: awam {:.2} dB / {:.3}, best baseline {best:.2} dB, lowest MAE {best_mae:.3}, margin {:+.2} dB",
             awam.psnr,
