@@ -279,35 +279,46 @@ fn masks_are_8bit_binary_pngs() {
     assert!(err.contains(&format!("({noisy} px)")), "{err}");
 }
 
-#[test]
-fn output_is_byte_identical_for_every_thread_count() {
+/// Runs `run(variant, fixture, output)` for each variant on the PNG and the EXR fixture and
+/// asserts that every variant wrote the same bytes.
+fn assert_same_bytes_across(
+    what: &str,
+    variants: &[&str],
+    run: impl Fn(&str, &Path, &Path) -> std::process::Output,
+) {
     let d = tmp();
     for name in [PNG16, EXR16] {
         let ext = Path::new(name).extension().unwrap().to_str().unwrap();
-        let mut outs = Vec::new();
-        for t in ["1", "2", "3", "0"] {
-            let out = d.path().join(format!("t{t}.{ext}"));
-            expect_code(
-                &awam(&[
-                    &"denoise",
-                    &fixture("cornell", name),
-                    &"-o",
-                    &out,
-                    &"--threads",
-                    &t,
-                    &"-q",
-                    &"--firefly-k",
-                    &"2.5",
-                ]),
-                0,
-            );
-            outs.push(fs::read(&out).unwrap());
-        }
+        let outs: Vec<Vec<u8>> = variants
+            .iter()
+            .map(|v| {
+                let out = d.path().join(format!("{v}.{ext}"));
+                expect_code(&run(v, &fixture("cornell", name), &out), 0);
+                fs::read(&out).unwrap()
+            })
+            .collect();
         assert!(
             outs.windows(2).all(|w| w[0] == w[1]),
-            "{name}: outputs differ across thread counts"
+            "{name}: outputs differ across {what}"
         );
     }
+}
+
+#[test]
+fn output_is_byte_identical_for_every_thread_count() {
+    assert_same_bytes_across("thread counts", &["1", "2", "3", "0"], |t, input, out| {
+        awam(&[
+            &"denoise",
+            &input,
+            &"-o",
+            &out,
+            &"--threads",
+            &t,
+            &"-q",
+            &"--firefly-k",
+            &"2.5",
+        ])
+    });
 }
 
 /// The default mode's filtering kernel is built for several instruction sets (4, 8 and 16
@@ -316,28 +327,20 @@ fn output_is_byte_identical_for_every_thread_count() {
 /// test still passes).
 #[test]
 fn output_is_byte_identical_for_every_instruction_set() {
-    let d = tmp();
-    for name in [PNG16, EXR16] {
-        let ext = Path::new(name).extension().unwrap().to_str().unwrap();
-        let mut outs = Vec::new();
-        for isa in ["base", "avx2", "avx512"] {
-            let out = d.path().join(format!("{isa}.{ext}"));
-            let o = std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
+    assert_same_bytes_across(
+        "instruction sets",
+        &["base", "avx2", "avx512"],
+        |isa, input, out| {
+            std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
                 .args(["denoise", "-q"])
-                .arg(fixture("cornell", name))
+                .arg(input)
                 .arg("-o")
-                .arg(&out)
+                .arg(out)
                 .env("AWAM_MAX_ISA", isa)
                 .output()
-                .unwrap();
-            expect_code(&o, 0);
-            outs.push(fs::read(&out).unwrap());
-        }
-        assert!(
-            outs.windows(2).all(|w| w[0] == w[1]),
-            "{name}: outputs differ across instruction sets"
-        );
-    }
+                .unwrap()
+        },
+    );
 }
 
 #[test]

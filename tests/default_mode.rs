@@ -21,6 +21,19 @@ fn read(scene: &str, name: &str) -> io::Decoded {
     io::read(&fixture(scene, name), u64::MAX).unwrap()
 }
 
+/// The mean of the 8 neighbours of (x, y), which must not be on the border.
+fn neighbour_mean(plane: &[f32], w: usize, x: usize, y: usize) -> f32 {
+    let mut s = 0.0;
+    for dy in -1i32..=1 {
+        for dx in -1i32..=1 {
+            if dx != 0 || dy != 0 {
+                s += plane[(y as i32 + dy) as usize * w + (x as i32 + dx) as usize];
+            }
+        }
+    }
+    s / 8.0
+}
+
 /// Inserts an isolated firefly, 20x the mean of its 8 neighbours in linear light, at each
 /// of `spots`, into a linear copy of `img`.
 fn with_fireflies(img: &Image, spots: &[(usize, usize)]) -> Image {
@@ -28,15 +41,7 @@ fn with_fireflies(img: &Image, spots: &[(usize, usize)]) -> Image {
     let w = lin.width;
     for &(x, y) in spots {
         for plane in lin.color.iter_mut() {
-            let mut s = 0.0;
-            for dy in -1i32..=1 {
-                for dx in -1i32..=1 {
-                    if dx != 0 || dy != 0 {
-                        s += plane[(y as i32 + dy) as usize * w + (x as i32 + dx) as usize];
-                    }
-                }
-            }
-            plane[y * w + x] = 20.0 * (s / 8.0).max(0.01);
+            plane[y * w + x] = 20.0 * neighbour_mean(plane, w, x, y).max(0.01);
         }
     }
     lin
@@ -339,15 +344,7 @@ fn blob_fireflies_are_removed_in_the_wide_filter_fixture() {
     let mut inserted = vec![0f64; spots.len()];
     for (s, &(x, y)) in spots.iter().enumerate() {
         for plane in with.color.iter_mut() {
-            let mut sum = 0.0;
-            for dy in -1i32..=1 {
-                for dx in -1i32..=1 {
-                    if dx != 0 || dy != 0 {
-                        sum += plane[(y as i32 + dy) as usize * w + (x as i32 + dx) as usize];
-                    }
-                }
-            }
-            let peak = 20.0 * (sum / 8.0).max(0.01);
+            let peak = 20.0 * neighbour_mean(plane, w, x, y).max(0.01);
             for dy in -1i32..=1 {
                 for dx in -1i32..=1 {
                     let e = peak * weight(dx, dy);
