@@ -1,0 +1,16 @@
+//! `cargo +nightly fuzz run batch_plan`: see fuzz/README.md; the check is
+//! `fuzz_checks::batch_plan` in tests/fuzz_checks/mod.rs, which tests/fuzz_regressions.rs replays.
+#![no_main]
+
+#[path = "../../tests/fuzz_checks/mod.rs"]
+mod fuzz_checks;
+
+use libfuzzer_sys::fuzz_target;
+use std::sync::OnceLock;
+
+static SCRATCH: OnceLock<fuzz_checks::Scratch> = OnceLock::new();
+
+fuzz_target!(|data: &[u8]| {
+    let scratch = SCRATCH.get_or_init(|| fuzz_checks::Scratch::new("batch_plan"));
+    fuzz_checks::batch_plan(scratch, data);
+});

@@ -1,0 +1,16 @@
+//! `cargo +nightly fuzz run exr_decode`: see fuzz/README.md; the check is
+//! `fuzz_checks::exr_decode` in tests/fuzz_checks/mod.rs, which tests/fuzz_regressions.rs replays.
+#![no_main]
+
+#[path = "../../tests/fuzz_checks/mod.rs"]
+mod fuzz_checks;
+
+use libfuzzer_sys::fuzz_target;
+use std::sync::OnceLock;
+
+static SCRATCH: OnceLock<fuzz_checks::Scratch> = OnceLock::new();
+
+fuzz_target!(|data: &[u8]| {
+    let scratch = SCRATCH.get_or_init(|| fuzz_checks::Scratch::new("exr_decode"));
+    fuzz_checks::exr_decode(scratch, data);
+});
