@@ -12,6 +12,7 @@
 //!   comma-separated combinations (`1001-1010,1050`).
 
 use crate::error::{Error, Result};
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
 /// One frame of a batch.
@@ -26,6 +27,9 @@ fn usage(msg: String) -> Error {
     Error::InvalidParameter(msg)
 }
 
+/// Most frames one `--frames` list may name, over all its parts.
+pub const MAX_FRAMES: u64 = 10_000_000;
+
 /// Parses a frame list such as `1001-1100x2,1200`.
 pub fn parse_frames(spec: &str) -> Result<Vec<i64>> {
     let bad = || {
@@ -33,7 +37,14 @@ pub fn parse_frames(spec: &str) -> Result<Vec<i64>> {
             "--frames '{spec}': expected a list like 1001-1100, 1001-1100x2 or 1,5,9"
         ))
     };
-    let mut out = Vec::new();
+    let too_many = || {
+        usage(format!(
+            "--frames '{spec}' lists more than {MAX_FRAMES} frames"
+        ))
+    };
+    // First the parts and their sizes (in i128, so no range can overflow), then the list.
+    let mut parts = Vec::new();
+    let mut total: u128 = 0;
     for part in spec.split(',').map(str::trim) {
         if part.is_empty() {
             return Err(bad());
@@ -64,11 +75,15 @@ pub fn parse_frames(spec: &str) -> Result<Vec<i64>> {
         if b < a {
             return Err(bad());
         }
-        if (b - a) / step > 10_000_000 {
-            return Err(usage(format!(
-                "--frames '{spec}' lists more than ten million frames"
-            )));
+        let count = ((i128::from(b) - i128::from(a)) / i128::from(step) + 1) as u128;
+        total += count;
+        if total > u128::from(MAX_FRAMES) {
+            return Err(too_many());
         }
+        parts.push((a, b, step));
+    }
+    let mut out = Vec::with_capacity(total as usize);
+    for (a, b, step) in parts {
         out.extend((a..=b).step_by(step as usize));
     }
     Ok(out)
@@ -83,37 +98,52 @@ struct FramePattern {
     width: usize,
 }
 
+/// The widest frame number field a pattern may have: an `i64` has at most 19 digits.
+const MAX_FRAME_DIGITS: usize = 19;
+
 impl FramePattern {
-    fn parse(name: &str) -> Option<FramePattern> {
-        if let Some(start) = name.find('#') {
+    /// The frame pattern in a file name, if it has one; a field wider than any frame
+    /// number is refused.
+    fn parse(name: &str) -> Result<Option<FramePattern>> {
+        let found = if let Some(start) = name.find('#') {
             let width = name[start..].chars().take_while(|&c| c == '#').count();
-            return Some(FramePattern {
+            Some(FramePattern {
                 prefix: name[..start].into(),
                 suffix: name[start + width..].into(),
                 width,
-            });
-        }
-        let start = name.find('%')?;
-        let rest = &name[start + 1..];
-        let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
-        if !rest[digits.len()..].starts_with('d') {
-            return None;
-        }
-        let width = if digits.is_empty() {
-            1
+            })
+        } else if let Some(start) = name.find('%') {
+            let rest = &name[start + 1..];
+            let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+            if !rest[digits.len()..].starts_with('d') {
+                None
+            } else {
+                // a width too large for usize is as wrong as one above the maximum
+                let width = if digits.is_empty() {
+                    1
+                } else {
+                    digits.parse().unwrap_or(usize::MAX)
+                };
+                Some(FramePattern {
+                    prefix: name[..start].into(),
+                    suffix: rest[digits.len() + 1..].into(),
+                    width,
+                })
+            }
         } else {
-            digits.parse().ok()?
+            None
         };
-        Some(FramePattern {
-            prefix: name[..start].into(),
-            suffix: rest[digits.len() + 1..].into(),
-            width,
-        })
+        match found {
+            Some(p) if p.width > MAX_FRAME_DIGITS => Err(usage(format!(
+                "frame pattern {name}: a frame number has at most {MAX_FRAME_DIGITS} digits"
+            ))),
+            found => Ok(found),
+        }
     }
 
     fn name(&self, frame: i64) -> String {
         let digits = if frame < 0 {
-            format!("-{:0w$}", -frame, w = self.width)
+            format!("-{:0w$}", frame.unsigned_abs(), w = self.width)
         } else {
             format!("{frame:0w$}", w = self.width)
         };
@@ -192,7 +222,14 @@ fn split(path: &Path) -> (PathBuf, String) {
     (dir, name)
 }
 
-fn list_dir(dir: &Path) -> Result<Vec<String>> {
+/// A folder entry: its name as text (for matching) and as the file system spells it
+/// (which need not be UTF-8, and is what the path is built from).
+struct Entry {
+    text: String,
+    name: OsString,
+}
+
+fn list_dir(dir: &Path) -> Result<Vec<Entry>> {
     let mut names = Vec::new();
     for entry in
         std::fs::read_dir(dir).map_err(|e| usage(format!("can't list {}: {e}", dir.display())))?
@@ -203,10 +240,14 @@ fn list_dir(dir: &Path) -> Result<Vec<String>> {
             .map(|t| t.is_file() || t.is_symlink())
             .unwrap_or(false)
         {
-            names.push(entry.file_name().to_string_lossy().into_owned());
+            let name = entry.file_name();
+            names.push(Entry {
+                text: name.to_string_lossy().into_owned(),
+                name,
+            });
         }
     }
-    names.sort();
+    names.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(names)
 }
 
@@ -217,17 +258,31 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
     let mut used_frames = false;
     for input in inputs {
         let (dir, name) = split(input);
-        if let Some(pat) = FramePattern::parse(&name) {
+        // Patterns are read from names that are text; any other name is taken literally.
+        let text_name = input.file_name().is_some_and(|n| n.to_str().is_some());
+        let pattern = if text_name {
+            FramePattern::parse(&name)?
+        } else {
+            None
+        };
+        if let Some(pat) = pattern {
             used_frames = true;
             match frames {
-                Some(list) => items.extend(list.iter().map(|&f| Item {
-                    input: dir.join(pat.name(f)),
-                    frame: Some(f),
-                })),
+                Some(list) => {
+                    if items.len() + list.len() > MAX_FRAMES as usize {
+                        return Err(usage(format!(
+                            "the inputs name more than {MAX_FRAMES} frames"
+                        )));
+                    }
+                    items.extend(list.iter().map(|&f| Item {
+                        input: dir.join(pat.name(f)),
+                        frame: Some(f),
+                    }))
+                }
                 None => {
-                    let mut found: Vec<(i64, String)> = list_dir(&dir)?
+                    let mut found: Vec<(i64, OsString)> = list_dir(&dir)?
                         .into_iter()
-                        .filter_map(|n| pat.frame_of(&n).map(|f| (f, n)))
+                        .filter_map(|e| pat.frame_of(&e.text).map(|f| (f, e.name)))
                         .collect();
                     if found.is_empty() {
                         return Err(usage(format!(
@@ -242,10 +297,11 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
                     }));
                 }
             }
-        } else if name.contains(['*', '?', '[']) {
-            let found: Vec<String> = list_dir(&dir)?
+        } else if text_name && name.contains(['*', '?', '[']) {
+            let found: Vec<OsString> = list_dir(&dir)?
                 .into_iter()
-                .filter(|n| wildcard(&name, n))
+                .filter(|e| wildcard(&name, &e.text))
+                .map(|e| e.name)
                 .collect();
             if found.is_empty() {
                 return Err(usage(format!("no file matches {}", input.display())));
@@ -257,7 +313,7 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
         } else if input.is_dir() {
             let found: Vec<PathBuf> = list_dir(input)?
                 .into_iter()
-                .map(|n| input.join(n))
+                .map(|e| input.join(e.name))
                 .filter(|p| is_image(p))
                 .collect();
             if found.is_empty() {
@@ -288,20 +344,21 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
 /// the frame number as written in the name (or empty).
 pub const PLACEHOLDERS: [&str; 5] = ["{dir}", "{name}", "{stem}", "{ext}", "{frame}"];
 
-/// The output path of `item` from a template and/or an output folder.
+/// The output path of `item` from a template and/or an output folder. The values put in
+/// are the input's own bytes, so names that are not UTF-8 survive.
 pub fn output_for(item: &Item, template: Option<&str>, out_dir: Option<&Path>) -> Result<PathBuf> {
-    let (dir, name) = split(&item.input);
+    let dir = item
+        .input
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| OsString::from("."), |p| p.as_os_str().to_owned());
+    let name = item.input.file_name().unwrap_or_default().to_owned();
     let p = Path::new(&name);
-    let stem = p
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let ext = p
-        .extension()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let stem = p.file_stem().unwrap_or_default().to_owned();
+    let ext = p.extension().unwrap_or_default().to_owned();
     let frame = item.frame.map(|f| {
         // the digits as they appear in the file name
+        let stem = stem.to_string_lossy();
         let digits: String = stem
             .chars()
             .rev()
@@ -318,29 +375,42 @@ pub fn output_for(item: &Item, template: Option<&str>, out_dir: Option<&Path>) -
     });
     let out = match template {
         Some(t) => {
-            let mut rest = t.to_string();
-            for ph in PLACEHOLDERS {
-                let value = match ph {
-                    "{dir}" => dir.display().to_string(),
-                    "{name}" => name.clone(),
-                    "{stem}" => stem.clone(),
-                    "{ext}" => ext.clone(),
-                    _ => frame.clone().unwrap_or_default(),
+            let mut out = OsString::new();
+            let mut rest = t;
+            while let Some(i) = rest.find('{') {
+                out.push(&rest[..i]);
+                let tail = &rest[i..];
+                let Some(ph) = PLACEHOLDERS.iter().find(|ph| tail.starts_with(**ph)) else {
+                    if tail.contains('}') {
+                        return Err(usage(format!(
+                            "--output '{t}': unknown placeholder (known: {})",
+                            PLACEHOLDERS.join(" ")
+                        )));
+                    }
+                    out.push("{");
+                    rest = &tail[1..];
+                    continue;
                 };
-                rest = rest.replace(ph, &value);
-            }
-            if let Some(i) = rest.find('{') {
-                if rest[i..].contains('}') {
-                    return Err(usage(format!(
-                        "--output '{t}': unknown placeholder (known: {})",
-                        PLACEHOLDERS.join(" ")
-                    )));
+                match *ph {
+                    "{dir}" => out.push(&dir),
+                    "{name}" => out.push(&name),
+                    "{stem}" => out.push(&stem),
+                    "{ext}" => out.push(&ext),
+                    _ => out.push(frame.as_deref().unwrap_or_default()),
                 }
+                rest = &tail[ph.len()..];
             }
-            PathBuf::from(rest)
+            out.push(rest);
+            PathBuf::from(out)
         }
         None => PathBuf::from(&name),
     };
+    if out.as_os_str().is_empty() {
+        return Err(usage(format!(
+            "the output name for {} is empty",
+            item.input.display()
+        )));
+    }
     Ok(match out_dir {
         Some(d) if out.is_relative() => d.join(out),
         _ => out,
@@ -367,23 +437,67 @@ mod tests {
         for bad in ["", "a-b", "5-1", "1-5x0", "1,,2", "1-5x-1"] {
             assert!(parse_frames(bad).is_err(), "{bad}");
         }
+        // the whole i64 range: its length overflows i64, and it is far too many frames
+        let err = parse_frames("-9223372036854775808-9223372036854775807").unwrap_err();
+        assert!(err.to_string().contains("more than"), "{err}");
+        assert_eq!(
+            parse_frames("9223372036854775806-9223372036854775807x5").unwrap(),
+            vec![9223372036854775806]
+        );
+        // the cap is on the whole list, not on each part
+        assert!(parse_frames("1-6000000,6000001-12000000").is_err());
+        assert_eq!(
+            parse_frames("1-5000000,5000001-10000000").unwrap().len(),
+            10_000_000
+        );
+    }
+
+    #[test]
+    fn names_that_are_not_utf8_survive_expansion_and_templates() {
+        use std::os::unix::ffi::OsStrExt;
+        let d = std::env::temp_dir().join(format!("awam-batch-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let raw = std::ffi::OsStr::from_bytes(b"caf\xe9.0001.exr");
+        std::fs::write(d.join(raw), b"").unwrap();
+        for input in [d.clone(), d.join("*.exr")] {
+            let items = expand(std::slice::from_ref(&input), None).unwrap();
+            assert_eq!(items.len(), 1, "{input:?}");
+            assert!(items[0].input.exists(), "{input:?}: {:?}", items[0].input);
+            let out = output_for(&items[0], Some("{dir}/{stem}_dn.{ext}"), None).unwrap();
+            assert_eq!(out.file_name().unwrap().as_bytes(), b"caf\xe9.0001_dn.exr");
+        }
+        // a frame pattern in a folder whose name is not UTF-8
+        let sub = d.join(std::ffi::OsStr::from_bytes(b"r\xe9nders"));
+        std::fs::create_dir_all(&sub).unwrap();
+        std::fs::write(sub.join("shot.0001.exr"), b"").unwrap();
+        let items = expand(&[sub.join("shot.####.exr")], None).unwrap();
+        assert_eq!(items.len(), 1);
+        assert!(items[0].input.exists());
+        let out = output_for(&items[0], Some("{dir}/dn.{frame}.{ext}"), None).unwrap();
+        assert_eq!(out, sub.join("dn.0001.exr"));
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
     fn frame_patterns() {
-        let p = FramePattern::parse("shot.####.exr").unwrap();
+        let p = FramePattern::parse("shot.####.exr").unwrap().unwrap();
         assert_eq!(p.name(42), "shot.0042.exr");
         assert_eq!(p.frame_of("shot.1001.exr"), Some(1001));
         assert_eq!(p.frame_of("shot.10001.exr"), Some(10001));
         assert_eq!(p.frame_of("shot.101.exr"), None);
         assert_eq!(p.frame_of("shot.abcd.exr"), None);
-        let q = FramePattern::parse("f_%04d.png").unwrap();
+        let q = FramePattern::parse("f_%04d.png").unwrap().unwrap();
         assert_eq!(q.name(7), "f_0007.png");
-        let r = FramePattern::parse("f_%d.png").unwrap();
+        let r = FramePattern::parse("f_%d.png").unwrap().unwrap();
         assert_eq!(r.name(7), "f_7.png");
         assert_eq!(r.frame_of("f_123.png"), Some(123));
-        assert!(FramePattern::parse("plain.exr").is_none());
-        assert!(FramePattern::parse("100%.png").is_none());
+        assert!(FramePattern::parse("plain.exr").unwrap().is_none());
+        assert!(FramePattern::parse("100%.png").unwrap().is_none());
+        // wider than any frame number: refused, not a panic in the formatter
+        assert!(FramePattern::parse("shot.%99999d.exr").is_err());
+        assert!(FramePattern::parse("shot.%99999999999999999999999d.exr").is_err());
+        assert!(FramePattern::parse(&format!("s.{}.exr", "#".repeat(20))).is_err());
+        assert_eq!(p.name(i64::MIN), "shot.-9223372036854775808.exr");
     }
 
     #[test]
