@@ -160,7 +160,7 @@ fn run_job(job: &Job, method: &Method, args: &DenoiseArgs) -> Status {
     let start = Instant::now();
     let result = (|| -> anyhow::Result<(crate::Report, String)> {
         let input = &job.item.input;
-        let decoded = io::read(input, args.max_pixels)
+        let mut decoded = io::read(input, args.max_pixels)
             .with_context(|| format!("can't read {}", input.display()))?;
         let result = match method {
             Method::Awam(params) => crate::denoise(&decoded.image, params)?,
@@ -190,7 +190,7 @@ fn run_job(job: &Job, method: &Method, args: &DenoiseArgs) -> Status {
                 }
             }
         }
-        io::write(&job.output, &result.image, Some(&decoded.source))
+        io::write(&job.output, &result.image, Some(&mut decoded.source))
             .with_context(|| format!("can't write {}", job.output.display()))?;
         let (w, h) = (result.image.width, result.image.height);
         for (path, mask) in [

@@ -29,6 +29,11 @@ pub enum Error {
         limit: u64,
     },
 
+    /// Decoding and writing the file back would take more memory than the limit allows;
+    /// nothing was decoded.
+    #[error("needs about {}, more than the {} available (set --max-memory)", human_bytes(*need), human_bytes(*limit))]
+    NeedsMemory { need: u64, limit: u64 },
+
     /// Two images that must match (an output and its reference) do not.
     #[error("{0}")]
     Mismatch(String),
@@ -49,5 +54,40 @@ impl Error {
     /// True for errors caused by how awam was called rather than by a file.
     pub fn is_usage(&self) -> bool {
         matches!(self, Error::InvalidParameter(_))
+    }
+}
+
+/// A byte count in binary units with one decimal ("17.3 GiB", "512.0 MiB", "900 bytes").
+pub fn human_bytes(n: u64) -> String {
+    const UNITS: [&str; 6] = ["KiB", "MiB", "GiB", "TiB", "PiB", "EiB"];
+    if n < 1024 {
+        return format!("{n} bytes");
+    }
+    let mut v = n as f64 / 1024.0;
+    let mut unit = 0;
+    while v >= 1024.0 && unit + 1 < UNITS.len() {
+        v /= 1024.0;
+        unit += 1;
+    }
+    format!("{v:.1} {}", UNITS[unit])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn needs_memory_names_both_amounts_in_human_units() {
+        let e = Error::NeedsMemory {
+            need: 17_u64 << 30 | 300 << 20,
+            limit: 8_375_000_000,
+        };
+        assert_eq!(
+            e.to_string(),
+            "needs about 17.3 GiB, more than the 7.8 GiB available (set --max-memory)"
+        );
+        assert_eq!(human_bytes(900), "900 bytes");
+        assert_eq!(human_bytes(1536), "1.5 KiB");
+        assert_eq!(human_bytes(u64::MAX), "16.0 EiB");
     }
 }

@@ -352,7 +352,7 @@ fn non_finite_and_negative_exr_values_are_counted_and_replaced() {
     img.image.color[1][2000] = f32::INFINITY;
     img.image.color[2][3000] = f32::NEG_INFINITY;
     img.image.color[2][4000] = -0.25;
-    io::write(&input, &img.image, Some(&img.source)).unwrap();
+    io::write(&input, &img.image, Some(&mut img.source)).unwrap();
     let out = d.path().join("o.exr");
     let err = expect_code(&awam(&[&"denoise", &input, &"-o", &out]), 0);
     assert!(

@@ -48,10 +48,10 @@ fn check(preset: &str, params: &awam::Params) {
     let mut failures = Vec::new();
     for input in noisy_fixtures() {
         let name = input.file_name().unwrap();
-        let decoded = io::read(&input, u64::MAX).unwrap();
+        let mut decoded = io::read(&input, u64::MAX).unwrap();
         let out = awam::denoise(&decoded.image, params).unwrap();
         let produced = tmp.path().join(name);
-        io::write(&produced, &out.image, Some(&decoded.source)).unwrap();
+        io::write(&produced, &out.image, Some(&mut decoded.source)).unwrap();
         let golden = golden_dir.join(name);
         if regenerate {
             std::fs::copy(&produced, &golden).unwrap();

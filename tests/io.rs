@@ -87,7 +87,7 @@ fn png_8_and_16_bit_all_layouts_round_trip_exactly() {
     for (i, (img, channels, alpha)) in eight.into_iter().chain(wide).enumerate() {
         let src = d.path().join(format!("in{i}.png"));
         img.save(&src).unwrap();
-        let decoded = io::read(&src, u64::MAX).unwrap();
+        let mut decoded = io::read(&src, u64::MAX).unwrap();
         assert_eq!(decoded.image.color.len(), channels);
         assert_eq!(decoded.image.alpha.is_some(), alpha);
         assert!(decoded
@@ -97,7 +97,7 @@ fn png_8_and_16_bit_all_layouts_round_trip_exactly() {
             .flatten()
             .all(|&v| (0.0..=255.0).contains(&v)));
         let out = d.path().join(format!("out{i}.png"));
-        io::write(&out, &decoded.image, Some(&decoded.source)).unwrap();
+        io::write(&out, &decoded.image, Some(&mut decoded.source)).unwrap();
         let back = image::open(&out).unwrap();
         assert_eq!(back.color(), img.color(), "layout {i}");
         assert_eq!(back.as_bytes(), img.as_bytes(), "layout {i}");
@@ -174,7 +174,7 @@ fn exr_keeps_sample_type_compression_alpha_and_other_channels() {
         let src = d.path().join(format!("in{i}.exr"));
         let original = exr_file(ty, comp, alpha, extra);
         original.write().to_file(&src).unwrap();
-        let decoded = io::read(&src, u64::MAX).unwrap();
+        let mut decoded = io::read(&src, u64::MAX).unwrap();
         let Source::Exr(s) = &decoded.source else {
             panic!("not an EXR source")
         };
@@ -183,7 +183,7 @@ fn exr_keeps_sample_type_compression_alpha_and_other_channels() {
         assert_eq!(decoded.image.alpha.is_some(), alpha);
         assert_eq!(decoded.image.transfer, Transfer::Linear);
         let out = d.path().join(format!("out{i}.exr"));
-        io::write(&out, &decoded.image, Some(&decoded.source)).unwrap();
+        io::write(&out, &decoded.image, Some(&mut decoded.source)).unwrap();
         let back = exr::prelude::read_all_flat_layers_from_file(&out).unwrap();
         assert_eq!(back.layer_data.len(), original.layer_data.len());
         for (a, b) in back.layer_data.iter().zip(&original.layer_data) {
@@ -203,7 +203,7 @@ fn denoised_exr_changes_only_the_beauty_channels() {
     let src = d.path().join("in.exr");
     let original = exr_file(SampleType::F16, Compression::ZIP1, true, true);
     original.write().to_file(&src).unwrap();
-    let decoded = io::read(&src, u64::MAX).unwrap();
+    let mut decoded = io::read(&src, u64::MAX).unwrap();
     let p = awam::Params {
         threshold: 0.5,
         ..awam::Params::PAPER
@@ -211,7 +211,7 @@ fn denoised_exr_changes_only_the_beauty_channels() {
     let result = awam::denoise(&decoded.image, &p).unwrap();
     assert_ne!(result.image.color, decoded.image.color);
     let out = d.path().join("out.exr");
-    io::write(&out, &result.image, Some(&decoded.source)).unwrap();
+    io::write(&out, &result.image, Some(&mut decoded.source)).unwrap();
     let back = exr::prelude::read_all_flat_layers_from_file(&out).unwrap();
     let find = |img: &FlatImage, layer: usize, name: &str| {
         img.layer_data[layer]
@@ -249,10 +249,10 @@ fn denoised_exr_changes_only_the_beauty_channels() {
 fn png_to_exr_and_back_is_lossless_for_8_bit() {
     let d = tmp();
     let png = fixture("checker", "checker_0008spp.png");
-    let decoded = io::read(&png, u64::MAX).unwrap();
+    let mut decoded = io::read(&png, u64::MAX).unwrap();
     let exr_path = d.path().join("lin.exr");
-    io::write(&exr_path, &decoded.image, Some(&decoded.source)).unwrap();
-    let lin = io::read(&exr_path, u64::MAX).unwrap();
+    io::write(&exr_path, &decoded.image, Some(&mut decoded.source)).unwrap();
+    let mut lin = io::read(&exr_path, u64::MAX).unwrap();
     assert_eq!(lin.image.transfer, Transfer::Linear);
     // sRGB 188 is linear 0.5029
     let i = decoded.image.color[0]
@@ -265,7 +265,7 @@ fn png_to_exr_and_back_is_lossless_for_8_bit() {
         lin.image.color[0][i]
     );
     let png2 = d.path().join("back.png");
-    io::write(&png2, &lin.image, Some(&lin.source)).unwrap();
+    io::write(&png2, &lin.image, Some(&mut lin.source)).unwrap();
     assert_eq!(
         image::open(&png2).unwrap().as_bytes(),
         image::open(&png).unwrap().as_bytes()

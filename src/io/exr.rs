@@ -7,13 +7,17 @@
 //! the layer's compression and everything else in the file. An EXR made from a PNG is one
 //! float layer with lossless ZIP compression (16 lines a block).
 
-use super::{atomic, check_size, Decoded, Source};
+use super::{atomic, check_size, Decoded, Footprint, Limits, Source};
 use crate::error::{Error, Result};
 use crate::image::{Image, Transfer};
+use exr::meta::attribute::LevelMode;
 use exr::prelude::{
     f16, AnyChannel, AnyChannels, Blocks, Compression, Encoding, FlatSamples, Image as ExrImage,
     Layer, LayerAttributes, LineOrder, ReadChannels, ReadLayers, SmallVec, WritableImage,
 };
+use std::borrow::Cow;
+use std::fs::File;
+use std::io::{BufReader, Read, Seek, SeekFrom, Write};
 use std::path::Path;
 
 type FlatImage = exr::image::FlatImage;
@@ -34,6 +38,7 @@ pub struct ExrSource {
     color: Vec<usize>,
     alpha: Option<usize>,
     types: Vec<SampleType>,
+    substitutions: Vec<Substitution>,
 }
 
 impl ExrSource {
@@ -42,9 +47,59 @@ impl ExrSource {
         &self.types
     }
 
-    /// Compression of the beauty layer.
+    /// Compression the beauty layer is written with: the input's, unless that was lossy
+    /// (see [`ExrSource::substitutions`]).
     pub fn compression(&self) -> Compression {
         self.file.layer_data[self.layer].encoding.compression
+    }
+
+    /// The layers whose lossy input compression is replaced by a lossless one on write, so
+    /// that their untouched channels come back exactly as decoded.
+    pub fn substitutions(&self) -> &[Substitution] {
+        &self.substitutions
+    }
+}
+
+/// A layer written with another compression than its input's, and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Substitution {
+    /// The layer's name, if it has one.
+    pub layer: Option<String>,
+    /// The input's (lossy) compression.
+    pub was: Compression,
+    /// The lossless compression it is written with.
+    pub now: Compression,
+}
+
+impl std::fmt::Display for Substitution {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Some(l) = &self.layer {
+            write!(f, "layer '{l}': ")?;
+        }
+        write!(
+            f,
+            "{} is lossy; written as {} so the other channels stay exact",
+            compression_name(self.was),
+            compression_name(self.now)
+        )
+    }
+}
+
+/// The name OpenEXR's tools give a compression.
+pub fn compression_name(c: Compression) -> &'static str {
+    match c {
+        Compression::Uncompressed => "NONE",
+        Compression::RLE => "RLE",
+        Compression::ZIP1 => "ZIPS",
+        Compression::ZIP16 => "ZIP",
+        Compression::PIZ => "PIZ",
+        Compression::PXR24 => "PXR24",
+        Compression::B44 => "B44",
+        Compression::B44A => "B44A",
+        Compression::DWAA(_) => "DWAA",
+        Compression::DWAB(_) => "DWAB",
+        Compression::HTJ2K32 => "HTJ2K32",
+        Compression::HTJ2K256 => "HTJ2K256",
     }
 }
 
@@ -55,31 +110,338 @@ fn exr_err(e: exr::error::Error) -> Error {
         }
         exr::error::Error::Io(io) => Error::Io(io),
         exr::error::Error::NotSupported(m) => Error::Unsupported(format!("OpenEXR feature: {m}")),
-        exr::error::Error::Invalid(m) => Error::Decode(format!("invalid OpenEXR file: {m}")),
+        exr::error::Error::Invalid(m) => Error::Decode(invalid_message(&m)),
         exr::error::Error::Aborted => Error::Interrupted,
     }
 }
 
-/// Reads an EXR file.
-pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
+/// The exr crate's wording of a damaged file, for a user.
+fn invalid_message(m: &str) -> String {
+    let plain = match m {
+        "reference to missing bytes" | "chunk data" | "chunk size" | "decompressed data" => {
+            "the pixel data is truncated or damaged"
+        }
+        "file identifier missing" => "not an OpenEXR file",
+        m if m.starts_with("compressed ") => "the compressed pixel data is damaged",
+        m if m.contains("offset") || m.contains("chunk") => {
+            "the table of pixel blocks is damaged (truncated or corrupt file)"
+        }
+        _ => return format!("damaged OpenEXR file ({m})"),
+    };
+    format!("damaged OpenEXR file: {plain} ({m})")
+}
+
+/// The attributes of the headers at the start of an EXR file, as stored.
+struct RawHeaders {
+    /// The version field's flags (bit 0x1000: several parts).
+    multipart: bool,
+    headers: Vec<Vec<RawAttribute>>,
+    /// Bytes from the start of the file to the end of the last header.
+    end: u64,
+}
+
+struct RawAttribute {
+    name: Vec<u8>,
+    kind: Vec<u8>,
+    value: Vec<u8>,
+}
+
+/// Largest attribute value read (a preview image is the largest real one).
+const MAX_ATTRIBUTE: u64 = 256 << 20;
+
+fn truncated() -> Error {
+    Error::Decode("the file is truncated (it ends inside its header)".into())
+}
+
+fn read_byte(r: &mut impl Read, pos: &mut u64) -> Result<u8> {
+    let mut b = [0u8; 1];
+    r.read_exact(&mut b).map_err(|e| match e.kind() {
+        std::io::ErrorKind::UnexpectedEof => truncated(),
+        _ => Error::Io(e),
+    })?;
+    *pos += 1;
+    Ok(b[0])
+}
+
+/// A 0-terminated string of at most 255 bytes (empty: the terminator came first).
+fn read_text(r: &mut impl Read, pos: &mut u64) -> Result<Vec<u8>> {
+    let mut text = Vec::new();
+    loop {
+        match read_byte(r, pos)? {
+            0 => return Ok(text),
+            b if text.len() < 255 => text.push(b),
+            _ => {
+                return Err(Error::Decode(
+                    "damaged OpenEXR header: an attribute name is longer than 255 bytes".into(),
+                ))
+            }
+        }
+    }
+}
+
+/// Reads the magic number, version and headers, nothing else.
+fn read_raw_headers(r: &mut impl Read) -> Result<RawHeaders> {
+    let mut start = [0u8; 8];
+    r.read_exact(&mut start).map_err(|_| truncated())?;
+    if start[..4] != [0x76, 0x2f, 0x31, 0x01] {
+        return Err(Error::Decode("not an OpenEXR file".into()));
+    }
+    let version = u32::from_le_bytes([start[4], start[5], start[6], start[7]]);
+    let multipart = version & 0x1000 != 0;
+    let mut pos = 8u64;
+    let mut headers = Vec::new();
+    loop {
+        let mut attrs = Vec::new();
+        loop {
+            let name = read_text(r, &mut pos)?;
+            if name.is_empty() {
+                break;
+            }
+            let kind = read_text(r, &mut pos)?;
+            let mut size = [0u8; 4];
+            r.read_exact(&mut size).map_err(|_| truncated())?;
+            pos += 4;
+            let size = i32::from_le_bytes(size);
+            if size < 0 || size as u64 > MAX_ATTRIBUTE {
+                return Err(Error::Decode(format!(
+                    "damaged OpenEXR header: attribute '{}' claims {size} bytes",
+                    String::from_utf8_lossy(&name)
+                )));
+            }
+            let mut value = Vec::new();
+            r.by_ref().take(size as u64).read_to_end(&mut value)?;
+            if value.len() != size as usize {
+                return Err(truncated());
+            }
+            pos += size as u64;
+            attrs.push(RawAttribute { name, kind, value });
+        }
+        // In a multi-part file, an empty header ends the list.
+        if attrs.is_empty() && (multipart || headers.is_empty()) {
+            if headers.is_empty() {
+                return Err(Error::Decode(
+                    "damaged OpenEXR file: the header has no attributes".into(),
+                ));
+            }
+            break;
+        }
+        headers.push(attrs);
+        if !multipart {
+            break;
+        }
+    }
+    Ok(RawHeaders {
+        multipart,
+        headers,
+        end: pos,
+    })
+}
+
+impl RawHeaders {
+    /// The headers as bytes (after the first 8), each header's attributes sorted by name.
+    fn canonical_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity((self.end - 8) as usize);
+        for attrs in &self.headers {
+            let mut sorted: Vec<&RawAttribute> = attrs.iter().collect();
+            sorted.sort_by(|a, b| a.name.cmp(&b.name));
+            for a in sorted {
+                out.extend_from_slice(&a.name);
+                out.push(0);
+                out.extend_from_slice(&a.kind);
+                out.push(0);
+                out.extend_from_slice(&(a.value.len() as i32).to_le_bytes());
+                out.extend_from_slice(&a.value);
+            }
+            out.push(0);
+        }
+        if self.multipart {
+            out.push(0);
+        }
+        out
+    }
+
+    /// Refuses, with a plain message, what the exr crate would refuse cryptically or read
+    /// wrongly: compressions it cannot decode and empty data windows.
+    fn check(&self) -> Result<()> {
+        for attrs in &self.headers {
+            for a in attrs {
+                match (a.name.as_slice(), a.value.as_slice()) {
+                    (b"compression", [code]) => match code {
+                        0..=9 => {}
+                        10 => return Err(Error::Unsupported("compression HTJ2K256".into())),
+                        11 => return Err(Error::Unsupported("compression HTJ2K32".into())),
+                        n => {
+                            return Err(Error::Unsupported(format!(
+                                "compression with code {n} (a newer method such as ZSTD; \
+                                 awam reads NONE, RLE, ZIPS, ZIP, PIZ, PXR24, B44, B44A, DWAA and DWAB)"
+                            )))
+                        }
+                    },
+                    (b"dataWindow", v) if v.len() == 16 => {
+                        let i = |k: usize| i32::from_le_bytes([v[k], v[k + 1], v[k + 2], v[k + 3]]);
+                        let (x0, y0, x1, y1) = (i(0), i(4), i(8), i(12));
+                        if x1 < x0 || y1 < y0 {
+                            return Err(Error::Decode(format!(
+                                "the image is empty (data window from ({x0}, {y0}) to ({x1}, {y1}))"
+                            )));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Rewrites the headers of the EXR file in `file` with each header's attributes in name
+/// order, so that the same image gives the same bytes on every run (the exr crate keeps
+/// custom attributes in a hash map). Only the header region is read and rewritten; its
+/// length does not change, so the offset tables stay valid.
+fn canonicalize_headers(file: &mut File) -> Result<()> {
+    file.seek(SeekFrom::Start(0))?;
+    let raw = read_raw_headers(&mut BufReader::with_capacity(16 << 10, &*file))?;
+    let bytes = raw.canonical_bytes();
+    if bytes.len() as u64 != raw.end - 8 {
+        return Err(Error::Decode(
+            "the written OpenEXR header could not be re-read".into(),
+        ));
+    }
+    file.seek(SeekFrom::Start(8))?;
+    file.write_all(&bytes)?;
+    Ok(())
+}
+
+/// Reads and checks the headers: the raw attributes, then the exr crate's view of them.
+fn read_meta(path: &Path) -> Result<exr::meta::MetaData> {
+    let raw = read_raw_headers(&mut BufReader::new(File::open(path)?))?;
+    raw.check()?;
     let meta = exr::meta::MetaData::read_from_file(path, false).map_err(exr_err)?;
-    let mut total: u64 = 0;
     for h in meta.headers.iter() {
         if h.deep {
             return Err(Error::Unsupported("deep OpenEXR data".into()));
         }
-        check_size(h.layer_size.0, h.layer_size.1, max_pixels)?;
+        if let exr::meta::BlockDescription::Tiles(t) = h.blocks {
+            let mode = match t.level_mode {
+                LevelMode::Singular => None,
+                LevelMode::MipMap => Some("MIPMAP_LEVELS"),
+                LevelMode::RipMap => Some("RIPMAP_LEVELS"),
+            };
+            if let Some(mode) = mode {
+                return Err(Error::Unsupported(format!(
+                    "tiled {mode} (a texture with several resolution levels, not a render; \
+                     awam would keep only the largest level)"
+                )));
+            }
+        }
+    }
+    Ok(meta)
+}
+
+fn beauty_channels(list: &[exr::meta::attribute::ChannelDescription]) -> Option<(usize, bool)> {
+    let has = |n: &str| list.iter().any(|c| c.name.eq(n));
+    if has("R") && has("G") && has("B") {
+        Some((3, has("A")))
+    } else if has("Y") {
+        Some((1, has("A")))
+    } else {
+        None
+    }
+}
+
+/// What reading the file and writing it back takes, from its headers.
+fn footprint_of(meta: &exr::meta::MetaData) -> Result<Footprint> {
+    let threads = rayon::current_num_threads() as u64;
+    let mut stored: u64 = 0;
+    let mut overhead: u64 = 0;
+    let mut beauty: Option<(usize, usize, usize, bool, u64)> = None;
+    for pass in 0..2 {
+        for h in meta.headers.iter() {
+            let list = &h.channels.list;
+            if pass == 0 {
+                let (w, hh) = (h.layer_size.0 as u64, h.layer_size.1 as u64);
+                for c in list.iter() {
+                    let (sx, sy) = (c.sampling.0.max(1) as u64, c.sampling.1.max(1) as u64);
+                    let n = w.div_ceil(sx).saturating_mul(hh.div_ceil(sy));
+                    stored = stored
+                        .saturating_add(n.saturating_mul(c.sample_type.bytes_per_sample() as u64));
+                }
+                // The offset table, and blocks being decompressed or compressed in parallel.
+                overhead = overhead
+                    .saturating_add((h.chunk_count as u64).saturating_mul(8))
+                    .saturating_add(
+                        (h.max_block_byte_size() as u64).saturating_mul(2 * (threads + 2)),
+                    );
+            }
+            if beauty.is_some() {
+                continue;
+            }
+            let found = match beauty_channels(list) {
+                Some((3, a)) => Some((3, a)),
+                Some((1, a)) if pass == 1 => Some((1, a)),
+                _ => None,
+            };
+            if let Some((n, a)) = found {
+                let names: &[&str] = if n == 3 {
+                    &["R", "G", "B", "A"]
+                } else {
+                    &["Y", "A"]
+                };
+                let beauty_stored: u64 = list
+                    .iter()
+                    .filter(|c| names.iter().any(|&m| c.name.eq(m)))
+                    .map(|c| c.sample_type.bytes_per_sample() as u64)
+                    .sum::<u64>()
+                    * h.layer_size.0 as u64
+                    * h.layer_size.1 as u64;
+                beauty = Some((h.layer_size.0, h.layer_size.1, n, a, beauty_stored));
+            }
+        }
+    }
+    let (width, height, color_channels, has_alpha, beauty_stored) =
+        beauty.ok_or_else(|| Error::Unsupported("no layer with R, G, B or Y channels".into()))?;
+    let planes = (color_channels + usize::from(has_alpha)) as u64;
+    let beauty_f32 = planes.saturating_mul(4 * width as u64 * height as u64);
+    // Reading holds every channel as stored plus the float beauty planes; writing adds the
+    // beauty channels converted back to their stored type, and the blocks in flight.
+    let decoded_bytes = stored
+        .saturating_add(beauty_f32)
+        .saturating_add(beauty_stored)
+        .saturating_add(overhead.saturating_mul(2));
+    Ok(Footprint {
+        width,
+        height,
+        color_channels,
+        has_alpha,
+        decoded_bytes,
+    })
+}
+
+/// The memory `read` and `write` need for an EXR file, from its headers.
+pub fn footprint(path: &Path) -> Result<Footprint> {
+    footprint_of(&read_meta(path)?)
+}
+
+/// Reads an EXR file, refusing before any pixel is decoded when it exceeds `limits`.
+pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
+    let meta = read_meta(path)?;
+    let mut total: u64 = 0;
+    for h in meta.headers.iter() {
+        check_size(h.layer_size.0, h.layer_size.1, limits.max_pixels)?;
         total += h.layer_size.0 as u64 * h.layer_size.1 as u64;
     }
-    if total > max_pixels {
+    if total > limits.max_pixels {
         let h = &meta.headers[0];
         return Err(Error::TooLarge {
             width: h.layer_size.0,
             height: h.layer_size.1,
             pixels: total,
-            limit: max_pixels,
+            limit: limits.max_pixels,
         });
     }
+    let fp = footprint_of(&meta)?;
+    limits.check(fp.decoded_bytes)?;
+    drop(meta);
     let file: FlatImage = exr::prelude::read()
         .no_deep_data()
         .largest_resolution_level()
@@ -90,6 +452,17 @@ pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
         .from_file(path)
         .map_err(exr_err)?;
     from_flat(file)
+}
+
+/// Reads an EXR file (see [`read_with`]), with a pixel limit only.
+pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
+    read_with(
+        path,
+        &Limits {
+            max_pixels,
+            max_bytes: u64::MAX,
+        },
+    )
 }
 
 fn find_beauty(file: &FlatImage) -> Option<(usize, Vec<usize>, Option<usize>)> {
@@ -111,8 +484,34 @@ fn find_beauty(file: &FlatImage) -> Option<(usize, Vec<usize>, Option<usize>)> {
     None
 }
 
+fn stored_type(s: &FlatSamples) -> exr::meta::attribute::SampleType {
+    match s {
+        FlatSamples::F16(_) => exr::meta::attribute::SampleType::F16,
+        FlatSamples::F32(_) => exr::meta::attribute::SampleType::F32,
+        FlatSamples::U32(_) => exr::meta::attribute::SampleType::U32,
+    }
+}
+
 /// Takes the beauty planes out of a decoded EXR.
 fn from_flat(mut file: FlatImage) -> Result<Decoded> {
+    let mut substitutions = Vec::new();
+    for layer in file.layer_data.iter_mut() {
+        let was = layer.encoding.compression;
+        let lossy = layer
+            .channel_data
+            .list
+            .iter()
+            .any(|c| !was.is_lossless_for(stored_type(&c.sample_data)));
+        if lossy {
+            let now = Compression::ZIP16;
+            layer.encoding.compression = now;
+            substitutions.push(Substitution {
+                layer: layer.attributes.layer_name.as_ref().map(|n| n.to_string()),
+                was,
+                now,
+            });
+        }
+    }
     let (layer, color, alpha) = find_beauty(&file)
         .ok_or_else(|| Error::Unsupported("no layer with R, G, B or Y channels".into()))?;
     let l = &mut file.layer_data[layer];
@@ -153,47 +552,79 @@ fn from_flat(mut file: FlatImage) -> Result<Decoded> {
             color,
             alpha,
             types,
+            substitutions,
         })),
     })
 }
 
+/// The largest finite half-float value.
+const F16_MAX: f32 = 65504.0;
+
 fn samples(plane: &[f32], ty: SampleType) -> FlatSamples {
     match ty {
-        SampleType::F16 => FlatSamples::F16(plane.iter().map(|&v| f16::from_f32(v)).collect()),
+        // Finite values beyond half's range become its largest finite value, not infinity.
+        SampleType::F16 => FlatSamples::F16(
+            plane
+                .iter()
+                .map(|&v| {
+                    f16::from_f32(if v.is_finite() {
+                        v.clamp(-F16_MAX, F16_MAX)
+                    } else {
+                        v
+                    })
+                })
+                .collect(),
+        ),
         SampleType::F32 => FlatSamples::F32(plane.to_vec()),
     }
 }
 
 /// Writes `image` as EXR: into the structure of `source` when the input was an EXR,
-/// else as a new single-layer float file.
-pub fn write(path: &Path, image: &Image, source: Option<&ExrSource>) -> Result<()> {
-    let img = image.to_transfer(Transfer::Linear);
-    let file = match source {
-        Some(src) => {
-            let mut file = src.file.clone();
-            let layer = &mut file.layer_data[src.layer];
-            if layer.size.0 != img.width
-                || layer.size.1 != img.height
-                || src.color.len() != img.color.len()
-            {
-                return Err(Error::InvalidParameter(
-                    "the image no longer matches its EXR source".into(),
-                ));
-            }
-            let mut types = src.types.iter();
-            for (&ci, plane) in src.color.iter().zip(&img.color) {
-                layer.channel_data.list[ci].sample_data =
-                    samples(plane, *types.next().expect("one type per channel"));
-            }
-            if let (Some(ai), Some(a)) = (src.alpha, &img.alpha) {
-                layer.channel_data.list[ai].sample_data =
-                    samples(a, *types.next().expect("one type per channel"));
-            }
-            file
-        }
-        None => new_file(&img),
+/// else as a new single-layer float file. The source's beauty channels are filled with
+/// the image for the write and emptied again afterwards (nothing else is copied).
+pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Result<()> {
+    let img = if image.transfer == Transfer::Linear {
+        Cow::Borrowed(image)
+    } else {
+        Cow::Owned(image.to_transfer(Transfer::Linear))
     };
-    atomic::write_with(path, |out| file.write().to_buffered(out).map_err(exr_err))
+    let Some(src) = source else {
+        let file = new_file(&img);
+        return write_file(path, &file);
+    };
+    let layer = &mut src.file.layer_data[src.layer];
+    if layer.size.0 != img.width || layer.size.1 != img.height || src.color.len() != img.color.len()
+    {
+        return Err(Error::InvalidParameter(
+            "the image no longer matches its EXR source".into(),
+        ));
+    }
+    let mut types = src.types.iter();
+    let mut filled = Vec::new();
+    for (&ci, plane) in src.color.iter().zip(&img.color) {
+        layer.channel_data.list[ci].sample_data =
+            samples(plane, *types.next().expect("one type per channel"));
+        filled.push(ci);
+    }
+    if let (Some(ai), Some(a)) = (src.alpha, &img.alpha) {
+        layer.channel_data.list[ai].sample_data =
+            samples(a, *types.next().expect("one type per channel"));
+        filled.push(ai);
+    }
+    let result = write_file(path, &src.file);
+    let layer = &mut src.file.layer_data[src.layer];
+    for ci in filled {
+        layer.channel_data.list[ci].sample_data = FlatSamples::F32(Vec::new());
+    }
+    result
+}
+
+fn write_file(path: &Path, file: &FlatImage) -> Result<()> {
+    atomic::write_with_fixup(
+        path,
+        |out| file.write().to_buffered(out).map_err(exr_err),
+        canonicalize_headers,
+    )
 }
 
 fn new_file(img: &Image) -> FlatImage {

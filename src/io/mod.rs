@@ -85,52 +85,217 @@ pub struct Decoded {
 /// Default for `--max-pixels`: a 16K square frame (16384 × 16384).
 pub const DEFAULT_MAX_PIXELS: u64 = 16384 * 16384;
 
-/// Reads a PNG or EXR file, refusing images whose header declares more than `max_pixels`
-/// pixels before any pixel is decoded.
-pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
-    let want = Format::from_path(path)?;
-    let mut head = [0u8; 8];
-    let got = {
-        let mut f = File::open(path)?;
-        let mut n = 0;
-        while n < head.len() {
-            let k = f.read(&mut head[n..])?;
-            if k == 0 {
+/// Limits on what reading a file may take, checked from its header before any pixel is
+/// decoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// Most pixels an image (or all parts of an EXR together) may have.
+    pub max_pixels: u64,
+    /// Most bytes reading the file and writing it back may take ([`Footprint`]).
+    pub max_bytes: u64,
+}
+
+impl Limits {
+    pub fn new(max_pixels: u64, max_bytes: u64) -> Limits {
+        Limits {
+            max_pixels,
+            max_bytes,
+        }
+    }
+
+    /// Refuses a need above `max_bytes`.
+    pub(crate) fn check(&self, need: u64) -> Result<()> {
+        if need > self.max_bytes {
+            return Err(Error::NeedsMemory {
+                need,
+                limit: self.max_bytes,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What a file's header says about its beauty image and the memory it takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Footprint {
+    pub width: usize,
+    pub height: usize,
+    /// 3 for RGB, 1 for gray.
+    pub color_channels: usize,
+    pub has_alpha: bool,
+    /// Peak bytes [`read`] holds for the file (for an EXR every channel of every part as
+    /// stored, for a PNG the decoded buffer, plus the float planes of the beauty image),
+    /// plus what [`write`] needs on top to write the same file back.
+    pub decoded_bytes: u64,
+}
+
+/// What the process may still allocate: the kernel's `MemAvailable`, lowered by the
+/// memory limit of the process's cgroup (v2 `memory.max` − `memory.current`, or v1
+/// `memory.limit_in_bytes` − `memory.usage_in_bytes`, for its group and every group
+/// above it). 4 GiB where none of these can be read.
+pub fn available_memory() -> u64 {
+    let mem = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|s| meminfo_available(&s));
+    let cgroup = cgroup_available();
+    match (mem, cgroup) {
+        (Some(m), Some(c)) => m.min(c),
+        (Some(m), None) => m,
+        (None, Some(c)) => c,
+        (None, None) => 4 << 30,
+    }
+}
+
+fn meminfo_available(meminfo: &str) -> Option<u64> {
+    let line = meminfo.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let mut it = line.split_whitespace().skip(1);
+    let v: u64 = it.next()?.parse().ok()?;
+    match it.next() {
+        Some("kB") | None => Some(v.saturating_mul(1024)),
+        _ => None,
+    }
+}
+
+fn read_u64(path: &Path) -> Option<u64> {
+    std::fs::read_to_string(path).ok()?.trim().parse().ok()
+}
+
+/// The least room left under any cgroup memory limit that applies to this process.
+fn cgroup_available() -> Option<u64> {
+    let groups = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    let mut best: Option<u64> = None;
+    let take = |best: &mut Option<u64>, limit: Option<u64>, used: Option<u64>| {
+        // v2 says "max" (no number) for no limit, v1 a huge page-rounded number.
+        if let (Some(l), Some(u)) = (limit, used) {
+            if l < (1u64 << 62) {
+                let room = l.saturating_sub(u);
+                *best = Some(best.map_or(room, |b| b.min(room)));
+            }
+        }
+    };
+    let root = Path::new("/sys/fs/cgroup");
+    for line in groups.lines() {
+        let mut parts = line.splitn(3, ':');
+        let (_, controllers, rel) = match (parts.next(), parts.next(), parts.next()) {
+            (Some(a), Some(b), Some(c)) => (a, b, c),
+            _ => continue,
+        };
+        let rel = rel.trim_start_matches('/');
+        let (base, max_file, cur_file) = if controllers.is_empty() {
+            (root.to_path_buf(), "memory.max", "memory.current")
+        } else if controllers.split(',').any(|c| c == "memory") {
+            (
+                root.join("memory"),
+                "memory.limit_in_bytes",
+                "memory.usage_in_bytes",
+            )
+        } else {
+            continue;
+        };
+        // The group and each group above it (inside a container only some are visible).
+        let mut dir = base.join(rel);
+        loop {
+            take(
+                &mut best,
+                read_u64(&dir.join(max_file)),
+                read_u64(&dir.join(cur_file)),
+            );
+            if dir == base || !dir.pop() {
                 break;
             }
-            n += k;
         }
-        if n == 0 {
-            return Err(Error::Decode("the file is empty".into()));
-        }
-        Format::sniff(&head[..n])
-    };
-    match got {
-        None => {
-            return Err(Error::Decode(format!(
-                "not a {} file (the content is not an image format awam knows)",
-                want.name()
-            )))
-        }
-        Some(g) if g != want => {
-            return Err(Error::Decode(format!(
-                "the name says {} but the content is {}: rename the file or convert it",
-                want.name(),
-                g.name()
-            )))
-        }
-        Some(_) => {}
     }
-    match want {
-        Format::Png => png::read(path, max_pixels),
-        Format::Exr => exr::read(path, max_pixels),
+    if best.is_none() {
+        // A container that shows its own group as the root.
+        take(
+            &mut best,
+            read_u64(&root.join("memory.max")),
+            read_u64(&root.join("memory.current")),
+        );
+    }
+    best
+}
+
+/// Refuses what is not a regular file before it is opened (a FIFO would block forever).
+fn check_regular(path: &Path) -> Result<()> {
+    let meta = std::fs::metadata(path)?;
+    if meta.is_dir() {
+        return Err(Error::Io(std::io::Error::new(
+            std::io::ErrorKind::IsADirectory,
+            "it is a folder, not an image file",
+        )));
+    }
+    if !meta.is_file() {
+        return Err(Error::Io(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file (a FIFO, device or socket); awam reads image files",
+        )));
+    }
+    Ok(())
+}
+
+/// Checks that `path` is a regular file whose content is the format its name says.
+fn check_input(path: &Path) -> Result<Format> {
+    let want = Format::from_path(path)?;
+    check_regular(path)?;
+    let mut head = [0u8; 8];
+    let mut f = File::open(path)?;
+    let mut n = 0;
+    while n < head.len() {
+        let k = f.read(&mut head[n..])?;
+        if k == 0 {
+            break;
+        }
+        n += k;
+    }
+    if n == 0 {
+        return Err(Error::Decode("the file is empty".into()));
+    }
+    match Format::sniff(&head[..n]) {
+        None => Err(Error::Decode(format!(
+            "not {} {} file (the content is not an image format awam knows)",
+            if want == Format::Exr { "an" } else { "a" },
+            want.name()
+        ))),
+        Some(g) if g != want => Err(Error::Decode(format!(
+            "the name says {} but the content is {}: rename the file or convert it",
+            want.name(),
+            g.name()
+        ))),
+        Some(_) => Ok(want),
+    }
+}
+
+/// Reads a PNG or EXR file, refusing images whose header declares more than `max_pixels`
+/// pixels, or more memory than [`available_memory`], before any pixel is decoded.
+pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
+    read_with(path, &Limits::new(max_pixels, available_memory()))
+}
+
+/// Reads a PNG or EXR file, refusing before any pixel is decoded when its header declares
+/// more than `limits.max_pixels` pixels ([`Error::TooLarge`]) or its [`Footprint`] is above
+/// `limits.max_bytes` ([`Error::NeedsMemory`]).
+pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
+    match check_input(path)? {
+        Format::Png => png::read_with(path, limits),
+        Format::Exr => exr::read_with(path, limits),
+    }
+}
+
+/// The beauty image's size and layout, and the memory reading and writing back the file
+/// takes, from its header alone.
+pub fn footprint(path: &Path) -> Result<Footprint> {
+    match check_input(path)? {
+        Format::Png => png::footprint(path),
+        Format::Exr => exr::footprint(path),
     }
 }
 
 /// Writes `image` to `path` in the format of its extension, atomically. With the `source`
-/// of the input, an EXR keeps the input's layers, sample types and compression and a PNG
-/// keeps the input's bit depth.
-pub fn write(path: &Path, image: &Image, source: Option<&Source>) -> Result<()> {
+/// of the input, an EXR keeps the input's layers, sample types and compression (a lossy
+/// one becomes ZIP, see [`lossless_substitutions`]) and a PNG keeps the input's bit depth.
+/// An EXR source's beauty channels are filled in place for the write (no copy of the file).
+pub fn write(path: &Path, image: &Image, source: Option<&mut Source>) -> Result<()> {
     match Format::from_path(path)? {
         Format::Png => {
             let bit_depth = match source {
@@ -141,7 +306,7 @@ pub fn write(path: &Path, image: &Image, source: Option<&Source>) -> Result<()> 
         }
         Format::Exr => {
             let src = match source {
-                Some(Source::Exr(s)) => Some(s.as_ref()),
+                Some(Source::Exr(s)) => Some(s.as_mut()),
                 _ => None,
             };
             exr::write(path, image, src)
@@ -149,26 +314,20 @@ pub fn write(path: &Path, image: &Image, source: Option<&Source>) -> Result<()> 
     }
 }
 
+/// The layers of an EXR input whose lossy compression is written as a lossless one, so
+/// that their untouched channels stay exact. Their `Display` is a note for the user
+/// ("DWAA is lossy; written as ZIP so the other channels stay exact").
+pub fn lossless_substitutions(source: &Source) -> Vec<exr::Substitution> {
+    match source {
+        Source::Exr(s) => s.substitutions().to_vec(),
+        Source::Png { .. } => Vec::new(),
+    }
+}
+
 /// The width and height a file's header declares, without decoding its pixels.
 pub fn dimensions(path: &Path) -> Result<(usize, usize)> {
-    match Format::from_path(path)? {
-        Format::Png => {
-            let decoder =
-                image::codecs::png::PngDecoder::new(std::io::BufReader::new(File::open(path)?))
-                    .map_err(|e| Error::Decode(e.to_string()))?;
-            let (w, h) = image::ImageDecoder::dimensions(&decoder);
-            Ok((w as usize, h as usize))
-        }
-        Format::Exr => {
-            let meta = ::exr::meta::MetaData::read_from_file(path, false)
-                .map_err(|e| Error::Decode(e.to_string()))?;
-            let h = meta
-                .headers
-                .first()
-                .ok_or_else(|| Error::Decode("no header".into()))?;
-            Ok((h.layer_size.0, h.layer_size.1))
-        }
-    }
+    let f = footprint(path)?;
+    Ok((f.width, f.height))
 }
 
 /// Writes a one-byte-per-pixel mask as an 8-bit gray PNG, atomically.

@@ -1,14 +1,15 @@
 //! PNG via the `image` crate: 8- and 16-bit gray, gray+alpha, RGB and RGBA (palette and
 //! low-bit-depth files are expanded to 8 bits by the decoder).
 //!
-//! Values are put on the 0–255 scale the algorithm expects (ALGORITHM.md 1.7): 8-bit `v`,
+//! Values are put on the 0–255 scale the algorithm expects : 8-bit `v`,
 //! 16-bit `v·255/65535`; alpha likewise. Writing rounds back to the integer range.
 
-use super::{atomic, check_size, Decoded, Source};
+use super::{atomic, check_size, Decoded, Footprint, Limits, Source};
 use crate::error::{Error, Result};
 use crate::image::{Image, Transfer};
 use image::codecs::png::{CompressionType, FilterType, PngDecoder, PngEncoder};
-use image::{DynamicImage, ExtendedColorType, ImageDecoder, ImageEncoder, Limits};
+use image::{DynamicImage, ExtendedColorType, ImageDecoder, ImageEncoder, Limits as ImageLimits};
+use std::borrow::Cow;
 use std::fs::File;
 use std::io::BufReader;
 use std::path::Path;
@@ -20,17 +21,53 @@ fn decode_err(e: image::ImageError) -> Error {
     }
 }
 
-/// Reads a PNG file into an [`Image`] on the 0–255 scale.
-pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
+fn decoder(path: &Path) -> Result<PngDecoder<BufReader<File>>> {
     let file = BufReader::new(File::open(path)?);
-    let mut decoder = PngDecoder::with_limits(file, Limits::no_limits()).map_err(decode_err)?;
+    PngDecoder::with_limits(file, ImageLimits::no_limits()).map_err(decode_err)
+}
+
+fn footprint_of(decoder: &PngDecoder<BufReader<File>>) -> Footprint {
     let (w, h) = decoder.dimensions();
-    check_size(w as usize, h as usize, max_pixels)?;
+    let color = decoder.color_type();
+    let channels = u64::from(color.channel_count());
+    let raw = decoder.total_bytes();
+    let planes = (w as u64 * h as u64).saturating_mul(channels * 4);
+    // Reading holds the decoded buffer and the float planes; writing back adds the
+    // interleaved integer samples and the compressed stream (at most about as large).
+    let decoded_bytes = raw
+        .saturating_add(planes)
+        .saturating_add(raw.saturating_mul(2));
+    Footprint {
+        width: w as usize,
+        height: h as usize,
+        color_channels: if color.has_color() { 3 } else { 1 },
+        has_alpha: color.has_alpha(),
+        decoded_bytes,
+    }
+}
+
+/// The memory `read` and `write` need for a PNG file, from its header.
+pub fn footprint(path: &Path) -> Result<Footprint> {
+    Ok(footprint_of(&decoder(path)?))
+}
+
+/// Reads a PNG file into an [`Image`] on the 0–255 scale, refusing before decoding when it
+/// exceeds `limits`.
+pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
+    let mut decoder = decoder(path)?;
+    let (w, h) = decoder.dimensions();
+    check_size(w as usize, h as usize, limits.max_pixels)?;
+    limits.check(footprint_of(&decoder).decoded_bytes)?;
     decoder
-        .set_limits(Limits::no_limits())
+        .set_limits(ImageLimits::no_limits())
         .map_err(decode_err)?;
     let img = DynamicImage::from_decoder(decoder).map_err(decode_err)?;
     from_dynamic(img)
+}
+
+/// Reads a PNG file (see [`read_with`]), with a pixel limit only.
+pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
+    read_with(path, &Limits::new(max_pixels, u64::MAX))
 }
 
 /// Converts a decoded PNG into planes on the 0–255 scale.
@@ -52,8 +89,18 @@ pub fn from_dynamic(img: DynamicImage) -> Result<Decoded> {
             )))
         }
     };
-    let samples: Vec<f32> = if bit_depth == 8 {
-        img.as_bytes().iter().map(|&v| f32::from(v)).collect()
+    // Straight from the interleaved buffer into planes (no interleaved float copy).
+    let mut planes: Vec<Vec<f32>> = if bit_depth == 8 {
+        let data = img.as_bytes();
+        (0..channels)
+            .map(|c| {
+                data.iter()
+                    .skip(c)
+                    .step_by(channels)
+                    .map(|&v| f32::from(v))
+                    .collect()
+            })
+            .collect()
     } else {
         let scale = 255.0 / 65535.0;
         let data: &[u16] = match &img {
@@ -63,14 +110,17 @@ pub fn from_dynamic(img: DynamicImage) -> Result<Decoded> {
             DynamicImage::ImageRgba16(b) => b.as_raw(),
             _ => unreachable!("bit depth 16 is only set for 16-bit buffers"),
         };
-        data.iter()
-            .map(|&v| (f64::from(v) * scale) as f32)
+        (0..channels)
+            .map(|c| {
+                data.iter()
+                    .skip(c)
+                    .step_by(channels)
+                    .map(|&v| (f64::from(v) * scale) as f32)
+                    .collect()
+            })
             .collect()
     };
-    let planes: Vec<Vec<f32>> = (0..channels)
-        .map(|c| samples.iter().skip(c).step_by(channels).copied().collect())
-        .collect();
-    let mut planes = planes;
+    drop(img);
     let alpha = if has_alpha { planes.pop() } else { None };
     let image = Image::new(w, h, planes, alpha, Transfer::Srgb255)?;
     Ok(Decoded {
@@ -93,7 +143,11 @@ pub fn quantize16(v: f32) -> u16 {
 
 /// Writes `image` as an 8- or 16-bit PNG (converting linear values to sRGB first).
 pub fn write(path: &Path, image: &Image, bit_depth: u8) -> Result<()> {
-    let img = image.to_transfer(Transfer::Srgb255);
+    let img = if image.transfer == Transfer::Srgb255 {
+        Cow::Borrowed(image)
+    } else {
+        Cow::Owned(image.to_transfer(Transfer::Srgb255))
+    };
     let mut planes: Vec<&[f32]> = img.color.iter().map(|p| p.as_slice()).collect();
     if let Some(a) = &img.alpha {
         planes.push(a);
