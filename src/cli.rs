@@ -14,8 +14,41 @@ use std::process::ExitCode;
 
 /// Exit code for a usage error.
 pub const EXIT_USAGE: u8 = 2;
-/// Exit code when Ctrl-C stopped the run.
+/// Exit code when Ctrl-C (SIGINT) stopped the run; SIGTERM gives 143 and SIGHUP 129
+/// (128 + the signal's number, as shells report a process killed by it).
 pub const EXIT_INTERRUPTED: u8 = 130;
+
+/// The signals that stop awam cleanly: Ctrl-C, a scheduler's or `kill`'s SIGTERM (how
+/// Slurm, Deadline and others end a task at preemption or its time limit), a closed
+/// terminal's SIGHUP.
+const STOP_SIGNALS: [i32; 3] = [
+    signal_hook::consts::SIGINT,
+    signal_hook::consts::SIGTERM,
+    signal_hook::consts::SIGHUP,
+];
+
+/// On a stop signal: remove every temporary file being written (finished outputs stay),
+/// say so, and exit with 128 + the signal's number. A second signal while that runs does
+/// nothing more: the first one's exit follows.
+fn handle_signals() {
+    let Ok(mut signals) = signal_hook::iterator::Signals::new(STOP_SIGNALS) else {
+        return;
+    };
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            // Hold the lock of the temporary files until the process is gone: finished
+            // outputs stay, half-written ones are removed, and no new one can start.
+            let _pending = io::atomic::stop();
+            let name = match sig {
+                signal_hook::consts::SIGINT => "interrupted",
+                signal_hook::consts::SIGTERM => "terminated (SIGTERM)",
+                _ => "hung up (SIGHUP)",
+            };
+            eprintln!("awam: {name}; no partial file is left");
+            std::process::exit(128 + sig);
+        }
+    });
+}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -68,6 +101,11 @@ pub struct DiffArgs {
     /// Refuse images whose header declares more pixels than this.
     #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
+    /// machine (or the cgroup of a farm task) has available]. A frame that would need more
+    /// is refused before it is decoded; frames in a batch run side by side only while they fit.
+    #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
+    pub max_memory: Option<u64>,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -96,7 +134,8 @@ pub struct DenoiseArgs {
     /// expected; a missing one fails. Without it, the frames that exist are used.
     #[arg(long, value_name = "LIST")]
     pub frames: Option<String>,
-    /// Leave frames whose output already exists alone (to resume a batch).
+    /// Leave frames alone whose output (and masks) exist and decode completely, to resume
+    /// a batch; an empty, truncated or foreign file in their place is written again.
     #[arg(long)]
     pub skip_existing: bool,
     /// Print one JSON record per frame on stdout.
@@ -123,6 +162,11 @@ pub struct DenoiseArgs {
     /// Refuse images whose header declares more pixels than this.
     #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
+    /// machine (or the cgroup of a farm task) has available]. A frame that would need more
+    /// is refused before it is decoded; frames in a batch run side by side only while they fit.
+    #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
+    pub max_memory: Option<u64>,
     /// Worker threads; 0 uses every core. The output is the same for every value.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub threads: usize,
@@ -247,12 +291,17 @@ pub struct EvalArgs {
     /// The montage's crop, X,Y,W,H in pixels [default: the whole image].
     #[arg(long, value_name = "X,Y,W,H")]
     pub crop: Option<crate::report::Crop>,
-    /// Montage magnification [default: 2 with --crop, else 1].
+    /// Montage magnification, 1 to 64 [default: 2 with --crop, else 1].
     #[arg(long, value_name = "N")]
     pub zoom: Option<usize>,
     /// Refuse images whose header declares more pixels than this.
     #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
+    /// machine (or the cgroup of a farm task) has available]. A frame that would need more
+    /// is refused before it is decoded; frames in a batch run side by side only while they fit.
+    #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
+    pub max_memory: Option<u64>,
     /// Worker threads; 0 uses every core.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub threads: usize,
@@ -427,13 +476,7 @@ pub fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };
-    let _ = ctrlc::set_handler(|| {
-        // Hold the lock of the temporary files until the process is gone: finished outputs
-        // stay, half-written ones are removed, and no new one can start.
-        let _pending = io::atomic::stop();
-        eprintln!("awam: interrupted");
-        std::process::exit(i32::from(EXIT_INTERRUPTED));
-    });
+    handle_signals();
     match run(cli) {
         Ok(code) => code,
         Err(err) => {
@@ -468,6 +511,37 @@ pub(crate) fn check_format(path: &Path) -> anyhow::Result<Format> {
     Format::from_path(path).map_err(|e| usage(e.to_string()))
 }
 
+/// Parses a memory size: a byte count, or a number with K, M, G or T (powers of 1024;
+/// `KB`, `KiB` and the like are read the same way).
+pub fn parse_bytes(text: &str) -> Result<u64, String> {
+    let t = text.trim();
+    let split = t
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(t.len());
+    let (number, unit) = t.split_at(split);
+    let value: f64 = number
+        .parse()
+        .map_err(|_| format!("'{text}' is not a size (e.g. 8G, 512M, 2000000000)"))?;
+    let shift = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 0,
+        "k" | "kb" | "kib" => 10,
+        "m" | "mb" | "mib" => 20,
+        "g" | "gb" | "gib" => 30,
+        "t" | "tb" | "tib" => 40,
+        _ => return Err(format!("'{text}': unknown unit (use K, M, G or T)")),
+    };
+    let bytes = value * (1u64 << shift) as f64;
+    if !(1.0..1.8e19).contains(&bytes) {
+        return Err(format!("'{text}' is not a usable memory size"));
+    }
+    Ok(bytes as u64)
+}
+
+/// The memory limit of a command: the flag's value, or what is available.
+pub(crate) fn memory_limit(flag: Option<u64>) -> u64 {
+    flag.unwrap_or_else(io::available_memory)
+}
+
 /// A JSON string literal.
 pub(crate) fn json_str(v: &str) -> String {
     let mut s = String::from("\"");
@@ -483,19 +557,73 @@ pub(crate) fn json_str(v: &str) -> String {
     s
 }
 
-/// True when `a` and `b` name the same file (b need not exist).
-pub(crate) fn same_file(a: &Path, b: &Path) -> bool {
-    let canon = |p: &Path| -> Option<PathBuf> {
-        if let Ok(c) = p.canonicalize() {
-            return Some(c);
+/// What a path refers to, for telling whether two paths are one file: the device and inode
+/// of a file that exists (so symlinks and hard links compare equal), else the absolute path
+/// with every existing ancestor resolved (symlinks and `..` included).
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub(crate) enum FileId {
+    Inode(u64, u64),
+    Path(PathBuf),
+}
+
+impl FileId {
+    pub(crate) fn of(path: &Path) -> FileId {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::MetadataExt;
+            let inode = |p: &Path| std::fs::metadata(p).map(|m| FileId::Inode(m.dev(), m.ino()));
+            if let Ok(id) = inode(path) {
+                return id;
+            }
+            // `missing/../file` names `file`, which may exist
+            let resolved = resolve(path);
+            if let Ok(id) = inode(&resolved) {
+                return id;
+            }
+            return FileId::Path(resolved);
         }
-        let parent = p
-            .parent()
-            .filter(|d| !d.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        Some(parent.canonicalize().ok()?.join(p.file_name()?))
+        #[allow(unreachable_code)]
+        FileId::Path(resolve(path))
+    }
+}
+
+/// `path` made absolute, with its longest existing ancestor canonicalised and the rest
+/// normalised lexically (`.` dropped, `..` taking off the last component).
+pub(crate) fn resolve(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let absolute = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir().unwrap_or_default().join(path)
     };
-    matches!((canon(a), canon(b)), (Some(x), Some(y)) if x == y)
+    let mut base = absolute.as_path();
+    let mut rest = Vec::new();
+    let canonical = loop {
+        if let Ok(c) = base.canonicalize() {
+            break c;
+        }
+        match (base.parent(), base.components().next_back()) {
+            (Some(parent), Some(last)) => {
+                rest.push(last.as_os_str().to_owned());
+                base = parent;
+            }
+            // the root, which always exists unless the file system is gone
+            _ => break base.to_path_buf(),
+        }
+    };
+    let mut out = canonical;
+    for name in rest.iter().rev() {
+        for c in Path::new(name).components() {
+            match c {
+                Component::ParentDir => {
+                    out.pop();
+                }
+                Component::CurDir => {}
+                other => out.push(other.as_os_str()),
+            }
+        }
+    }
+    out
 }
 
 pub(crate) fn build_pool(threads: usize) -> anyhow::Result<()> {
@@ -514,6 +642,18 @@ pub(crate) fn build_pool(threads: usize) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sizes_parse() {
+        assert_eq!(parse_bytes("8G"), Ok(8 << 30));
+        assert_eq!(parse_bytes("512M"), Ok(512 << 20));
+        assert_eq!(parse_bytes("1.5GiB"), Ok(3 << 29));
+        assert_eq!(parse_bytes("2000000000"), Ok(2_000_000_000));
+        assert_eq!(parse_bytes("64 kb"), Ok(64 << 10));
+        for bad in ["", "G", "-1G", "0", "1X", "1e400", "99999999T", "nan"] {
+            assert!(parse_bytes(bad).is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn json_strings_are_escaped() {

@@ -5,14 +5,13 @@
 //! on; the exit code says whether any failed.
 
 use crate::batch::{self, Item};
-use crate::cli::{build_pool, check_format, json_str, same_file, usage, DenoiseArgs};
+use crate::cli::{build_pool, check_format, json_str, usage, DenoiseArgs, FileId};
 use crate::io::{self, Format};
 use crate::method::Method;
 use anyhow::Context;
-use rayon::prelude::*;
-use std::collections::HashSet;
+use std::collections::HashMap;
 use std::io::{IsTerminal, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -36,6 +35,10 @@ enum Status {
         report: crate::Report,
         layout: String,
         seconds: f64,
+        /// The memory the frame was estimated to need, in bytes.
+        memory: u64,
+        /// What the user should know about how the output was written.
+        notes: Vec<String>,
     },
     Skipped,
     Failed(String),
@@ -87,9 +90,16 @@ fn plan(args: &DenoiseArgs) -> anyhow::Result<Vec<Job>> {
     let out_dir = args.out_dir.as_deref();
     let create_dir =
         out_dir.is_some() || args.output.as_deref().is_some_and(|o| templated(o, many));
+    // Every output is checked against every input, not only its own, and outputs against
+    // each other, by what the paths refer to (symlinks, `..` and hard links resolved).
+    let inputs: HashMap<FileId, usize> = items
+        .iter()
+        .enumerate()
+        .map(|(i, item)| (FileId::of(&item.input), i))
+        .collect();
     let mut jobs = Vec::with_capacity(items.len());
-    let mut seen = HashSet::new();
-    for item in items {
+    let mut written: HashMap<FileId, PathBuf> = HashMap::new();
+    for (index, item) in items.into_iter().enumerate() {
         check_format(&item.input)?;
         let output = match (&args.output, out_dir) {
             (Some(o), _) if templated(o, many) => {
@@ -102,13 +112,8 @@ fn plan(args: &DenoiseArgs) -> anyhow::Result<Vec<Job>> {
             }
             (None, None) => item.input.clone(),
         };
+        check_output_name(&output)?;
         check_format(&output)?;
-        if same_file(&item.input, &output) && !args.in_place {
-            return Err(usage(format!(
-                "{} would overwrite its input: pass --in-place to allow it",
-                output.display()
-            )));
-        }
         let mask_path = |v: &Option<String>| -> anyhow::Result<Option<PathBuf>> {
             let Some(v) = v else { return Ok(None) };
             let p = if v.contains('{') {
@@ -116,30 +121,57 @@ fn plan(args: &DenoiseArgs) -> anyhow::Result<Vec<Job>> {
             } else {
                 PathBuf::from(v)
             };
+            check_output_name(&p)?;
             if check_format(&p)? != Format::Png {
                 return Err(usage(format!(
                     "{}: masks are written as PNG, use a .png name",
                     p.display()
                 )));
             }
-            if same_file(&p, &item.input) || same_file(&p, &output) {
-                return Err(usage(format!(
-                    "{}: a mask can't be written over the input or the output",
-                    p.display()
-                )));
-            }
             Ok(Some(p))
         };
         let (mask, firefly_mask) = (mask_path(&args.mask)?, mask_path(&args.firefly_mask)?);
-        for p in std::iter::once(&output)
-            .chain(mask.iter())
-            .chain(firefly_mask.iter())
+        for (what, p) in std::iter::once(("output", &output))
+            .chain(mask.iter().map(|m| ("mask", m)))
+            .chain(firefly_mask.iter().map(|m| ("mask", m)))
         {
-            if !seen.insert(p.clone()) {
-                return Err(usage(format!(
-                    "two frames would write {}: make the output names differ",
-                    p.display()
-                )));
+            let id = FileId::of(p);
+            match inputs.get(&id) {
+                Some(&i) if i == index && what == "output" && args.in_place => {}
+                Some(&i) if i == index && what == "output" => {
+                    return Err(usage(format!(
+                        "{} would overwrite its input: pass --in-place to allow it",
+                        p.display()
+                    )));
+                }
+                Some(&i) if i == index => {
+                    return Err(usage(format!(
+                        "{}: a mask can't be written over its input",
+                        p.display()
+                    )));
+                }
+                Some(_) => {
+                    return Err(usage(format!(
+                        "the {what} {} of {} is another input of this batch: make the output names differ",
+                        p.display(),
+                        item.input.display()
+                    )));
+                }
+                None => {}
+            }
+            if let Some(first) = written.insert(id, p.clone()) {
+                return Err(usage(if first == *p {
+                    format!(
+                        "two frames would write {}: make the output names differ",
+                        p.display()
+                    )
+                } else {
+                    format!(
+                        "two frames would write the same file, as {} and as {}: make the output names differ",
+                        first.display(),
+                        p.display()
+                    )
+                }));
             }
         }
         jobs.push(Job {
@@ -153,14 +185,109 @@ fn plan(args: &DenoiseArgs) -> anyhow::Result<Vec<Job>> {
     Ok(jobs)
 }
 
-fn run_job(job: &Job, method: &Method, args: &DenoiseArgs) -> Status {
-    if args.skip_existing && job.output.exists() {
+/// Refuses output names that can only name a folder (`-o out/`, `-o .`) or an existing
+/// folder, before anything is read.
+fn check_output_name(path: &Path) -> anyhow::Result<()> {
+    let text = path.as_os_str().as_encoded_bytes();
+    if text.ends_with(b"/") || path.file_name().is_none() {
+        return Err(usage(format!(
+            "{} names a folder: give a file name, or use --out-dir for a folder",
+            path.display()
+        )));
+    }
+    if path.is_dir() {
+        return Err(usage(format!(
+            "{} is a folder: give a file name, or use --out-dir for a folder",
+            path.display()
+        )));
+    }
+    Ok(())
+}
+
+/// True when a frame's output and masks all exist and decode completely: what a frame
+/// that an earlier run finished leaves. A missing, empty, truncated or foreign file (or a
+/// folder) in any of those places means the frame is done again.
+fn finished(job: &Job, limits: &io::Limits) -> bool {
+    std::iter::once(&job.output)
+        .chain(job.mask.iter())
+        .chain(job.firefly_mask.iter())
+        .all(|p| p.is_file() && io::read_with(p, limits).is_ok())
+}
+
+/// Memory a frame takes besides its decoded file, per float plane of its beauty (colour
+/// and alpha), by method: the working planes of the filters, the output and the masks.
+/// Measured as peak RSS on 1920x1080 to 8192x8192 frames, with a margin (README:
+/// Guarantees).
+fn working_planes(method: &Method) -> u64 {
+    match method {
+        Method::Awam(p) if p.mode == crate::Mode::Adaptive => 6,
+        _ => 5,
+    }
+}
+
+/// What a frame needs at its peak: its decoded file, the filter's working planes, and a
+/// fixed allowance for the program itself.
+fn frame_need(job: &Job, method: &Method) -> anyhow::Result<(u64, u64)> {
+    let fp = io::footprint(&job.item.input)
+        .with_context(|| format!("can't read {}", job.item.input.display()))?;
+    let pixels = fp.width as u64 * fp.height as u64;
+    let planes = fp.color_channels as u64 + u64::from(fp.has_alpha);
+    let need = fp
+        .decoded_bytes
+        .saturating_add(pixels.saturating_mul(4 * planes * working_planes(method)))
+        .saturating_add(pixels.saturating_mul(2))
+        .saturating_add(PROGRAM_BYTES);
+    Ok((need, pixels))
+}
+
+/// Memory the program takes before any frame (code, thread stacks, buffers).
+const PROGRAM_BYTES: u64 = 32 << 20;
+
+/// The memory frames in flight may take: frames are started while what they need fits.
+struct Budget {
+    limit: u64,
+    used: Mutex<u64>,
+    freed: std::sync::Condvar,
+}
+
+impl Budget {
+    /// Waits until `need` fits beside the frames in flight and takes it. A frame as large
+    /// as [`LARGE_FRAME`] takes everything: it runs alone, row-parallel.
+    fn acquire(&self, need: u64, large: bool) -> u64 {
+        let grant = if large {
+            self.limit
+        } else {
+            need.min(self.limit)
+        };
+        let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
+        while *used > 0 && *used + grant > self.limit {
+            used = self.freed.wait(used).unwrap_or_else(|e| e.into_inner());
+        }
+        *used += grant;
+        grant
+    }
+
+    fn release(&self, grant: u64) {
+        let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
+        *used -= grant;
+        self.freed.notify_all();
+    }
+}
+
+fn run_job(
+    job: &Job,
+    method: &Method,
+    args: &DenoiseArgs,
+    limits: &io::Limits,
+    memory: u64,
+) -> Status {
+    if args.skip_existing && finished(job, limits) {
         return Status::Skipped;
     }
     let start = Instant::now();
-    let result = (|| -> anyhow::Result<(crate::Report, String)> {
+    let result = (|| -> anyhow::Result<(crate::Report, String, Vec<String>)> {
         let input = &job.item.input;
-        let mut decoded = io::read(input, args.max_pixels)
+        let mut decoded = io::read_with(input, limits)
             .with_context(|| format!("can't read {}", input.display()))?;
         let result = match method {
             Method::Awam(params) => crate::denoise(&decoded.image, params)?,
@@ -190,8 +317,8 @@ fn run_job(job: &Job, method: &Method, args: &DenoiseArgs) -> Status {
                 }
             }
         }
-        io::write(&job.output, &result.image, Some(&mut decoded.source))
-            .with_context(|| format!("can't write {}", job.output.display()))?;
+        // The masks first and the image last: an image on disk means its frame is complete
+        // (what --skip-existing relies on), even when a run is stopped between the writes.
         let (w, h) = (result.image.width, result.image.height);
         for (path, mask) in [
             (&job.mask, &result.noisy_mask),
@@ -202,13 +329,21 @@ fn run_job(job: &Job, method: &Method, args: &DenoiseArgs) -> Status {
                     .with_context(|| format!("can't write {}", p.display()))?;
             }
         }
-        Ok((result.report, decoded.image.layout_name()))
+        io::write(&job.output, &result.image, Some(&mut decoded.source))
+            .with_context(|| format!("can't write {}", job.output.display()))?;
+        let notes = io::lossless_substitutions(&decoded.source)
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        Ok((result.report, decoded.image.layout_name(), notes))
     })();
     match result {
-        Ok((report, layout)) => Status::Done {
+        Ok((report, layout, notes)) => Status::Done {
             report,
             layout,
             seconds: start.elapsed().as_secs_f64(),
+            memory,
+            notes,
         },
         Err(e) => Status::Failed(format!("{e:#}")),
     }
@@ -221,10 +356,13 @@ fn record(job: &Job, status: &Status) -> String {
         Status::Skipped => ("skipped", "null".to_string()),
         Status::Failed(e) => ("failed", json_str(e)),
     };
-    let (w, h, noisy, ff, nf, neg, secs) = match status {
+    let fields: [String; 8] = match status {
         Status::Done {
-            report: r, seconds, ..
-        } => (
+            report: r,
+            seconds,
+            memory,
+            ..
+        } => [
             r.width.to_string(),
             r.height.to_string(),
             format!("{:.4}", r.noisy_percent()),
@@ -232,19 +370,18 @@ fn record(job: &Job, status: &Status) -> String {
             r.non_finite.to_string(),
             r.negative.to_string(),
             format!("{seconds:.4}"),
-        ),
-        _ => (
-            "null".into(),
-            "null".into(),
-            "null".into(),
-            "null".into(),
-            "null".into(),
-            "null".into(),
-            "null".into(),
-        ),
+            memory.to_string(),
+        ],
+        _ => std::array::from_fn(|_| "null".to_string()),
     };
+    let [w, h, noisy, ff, nf, neg, secs, memory] = fields;
+    let notes = match status {
+        Status::Done { notes, .. } => notes.iter().map(|n| json_str(n)).collect::<Vec<_>>(),
+        _ => Vec::new(),
+    };
+    let notes = format!("[{}]", notes.join(", "));
     format!(
-        "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"seconds\": {secs}, \"status\": \"{kind}\", \"error\": {error}}}",
+        "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"seconds\": {secs}, \"memory_estimate\": {memory}, \"notes\": {notes}, \"status\": \"{kind}\", \"error\": {error}}}",
         json_str(&job.item.input.display().to_string()),
         json_str(&job.output.display().to_string())
     )
@@ -253,8 +390,8 @@ fn record(job: &Job, status: &Status) -> String {
 /// The human line of one frame (the summary line of a single-frame run).
 fn line(job: &Job, status: &Status, method: &Method) -> String {
     let (input, output) = (job.item.input.display(), job.output.display());
-    match status {
-        Status::Done { report: r, layout, seconds } if method.name() == "awam" => format!(
+    let mut text = match status {
+        Status::Done { report: r, layout, seconds, .. } if method.name() == "awam" => format!(
             "awam: {input} -> {output}: {}x{} {layout}, noisy {:.1}% ({} px), fireflies {}, non-finite {}, negative {}, {seconds:.2} s",
             r.width,
             r.height,
@@ -264,12 +401,18 @@ fn line(job: &Job, status: &Status, method: &Method) -> String {
             r.non_finite,
             r.negative
         ),
-        Status::Done { report: r, layout, seconds } => {
+        Status::Done { report: r, layout, seconds, .. } => {
             format!("awam: {input} -> {output}: {}x{} {layout}, {} ({}), {seconds:.2} s", r.width, r.height, method.name(), method.describe())
         }
-        Status::Skipped => format!("awam: {input}: skipped, {output} exists"),
+        Status::Skipped => format!("awam: {input}: skipped, {output} is complete"),
         Status::Failed(e) => format!("awam: error: {e}"),
+    };
+    if let Status::Done { notes, .. } = status {
+        for n in notes {
+            text.push_str(&format!("\nawam: note: {output}: {n}"));
+        }
     }
+    text
 }
 
 /// Output of progress and records, from whichever thread finishes a frame.
@@ -277,11 +420,16 @@ struct Reporter {
     bar: Option<indicatif::ProgressBar>,
     json: bool,
     quiet: bool,
+    /// A single frame's outcome is the command's: printed by the caller.
+    single: bool,
     lock: Mutex<()>,
 }
 
 impl Reporter {
     fn frame(&self, job: &Job, status: &Status, method: &Method) {
+        if self.single {
+            return;
+        }
         let _guard = self.lock.lock().unwrap_or_else(|e| e.into_inner());
         if self.json {
             let mut out = std::io::stdout().lock();
@@ -311,61 +459,107 @@ pub fn denoise(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     }
     let jobs = plan(args)?;
     build_pool(args.threads)?;
+    let (max_memory, memory_source) = match args.max_memory {
+        Some(m) => (m, "--max-memory"),
+        None => (io::available_memory(), "the memory available"),
+    };
+    let limits = io::Limits {
+        max_pixels: args.max_pixels,
+        max_bytes: max_memory,
+    };
     let start = Instant::now();
+    let single = jobs.len() == 1;
 
-    if jobs.len() == 1 {
-        // One frame: its error is the command's error (exit 1), its line the summary.
-        let status = run_job(&jobs[0], &method, args);
-        return match status {
-            Status::Failed(e) => {
-                if args.json {
-                    println!("{}", record(&jobs[0], &Status::Failed(e.clone())));
-                }
-                Err(anyhow::anyhow!(e))
+    let bar =
+        (!single && !args.quiet && !args.json && std::io::stderr().is_terminal()).then(|| {
+            let b = indicatif::ProgressBar::new(jobs.len() as u64);
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} frames, {elapsed} elapsed, {eta} left",
+            ) {
+                b.set_style(style);
             }
-            s => {
-                if args.json {
-                    println!("{}", record(&jobs[0], &s));
-                } else if !args.quiet {
-                    eprintln!("{}", line(&jobs[0], &s, &method));
-                }
-                Ok(ExitCode::SUCCESS)
-            }
-        };
-    }
-
-    let bar = (!args.quiet && !args.json && std::io::stderr().is_terminal()).then(|| {
-        let b = indicatif::ProgressBar::new(jobs.len() as u64);
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} frames, {elapsed} elapsed, {eta} left",
-        ) {
-            b.set_style(style);
-        }
-        b
-    });
+            b
+        });
     let reporter = Reporter {
         bar,
         json: args.json,
         quiet: args.quiet,
+        single,
         lock: Mutex::new(()),
     };
-    // Small frames several at a time; large ones one after another, each row-parallel.
-    let large = jobs
-        .iter()
-        .find_map(|j| io::dimensions(&j.item.input).ok())
-        .is_some_and(|(w, h)| w * h >= LARGE_FRAME);
-    let work = |job: &Job| {
-        let status = run_job(job, &method, args);
-        reporter.frame(job, &status, &method);
-        status
+    // Frames start in order while what they need fits in the memory limit (small ones
+    // several at a time, each large one alone); a frame that can never fit fails alone.
+    // The dispatching thread is not one of the pool's, so waiting here holds up no frame.
+    let budget = Budget {
+        limit: max_memory,
+        used: Mutex::new(0),
+        freed: std::sync::Condvar::new(),
     };
-    let statuses: Vec<Status> = if large {
-        jobs.iter().map(work).collect()
-    } else {
-        jobs.par_iter().map(work).collect()
-    };
+    let slots: Vec<Mutex<Option<Status>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
+    rayon::in_place_scope(|scope| {
+        for (job, slot) in jobs.iter().zip(&slots) {
+            let need = frame_need(job, &method).and_then(|(need, pixels)| {
+                if need > max_memory {
+                    Err(anyhow::anyhow!(
+                        "can't denoise {}: it needs about {} of memory, more than {} ({memory_source}; set --max-memory to change it)",
+                        job.item.input.display(),
+                        crate::error::human_bytes(need),
+                        crate::error::human_bytes(max_memory)
+                    ))
+                } else {
+                    Ok((need, pixels))
+                }
+            });
+            let (need, pixels) = match need {
+                Ok(n) => n,
+                Err(e) => {
+                    // a skipped frame is not read, so it needs no memory
+                    let status = if args.skip_existing && finished(job, &limits) {
+                        Status::Skipped
+                    } else {
+                        Status::Failed(format!("{e:#}"))
+                    };
+                    reporter.frame(job, &status, &method);
+                    *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);
+                    continue;
+                }
+            };
+            let grant = budget.acquire(need, pixels >= LARGE_FRAME as u64);
+            let (budget, reporter, method, limits) = (&budget, &reporter, &method, &limits);
+            scope.spawn(move |_| {
+                let status = run_job(job, method, args, limits, need);
+                budget.release(grant);
+                reporter.frame(job, &status, method);
+                *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);
+            });
+        }
+    });
+    let statuses: Vec<Status> = slots
+        .into_iter()
+        .map(|s| {
+            s.into_inner()
+                .unwrap_or_else(|e| e.into_inner())
+                .unwrap_or_else(|| Status::Failed("not run".into()))
+        })
+        .collect();
     if let Some(b) = &reporter.bar {
         b.finish_and_clear();
+    }
+    if single {
+        // One frame: its error is the command's error (exit 1), its line the summary.
+        let job = &jobs[0];
+        if args.json {
+            println!("{}", record(job, &statuses[0]));
+        }
+        return match &statuses[0] {
+            Status::Failed(e) => Err(anyhow::anyhow!(e.clone())),
+            s => {
+                if !args.json && !args.quiet {
+                    eprintln!("{}", line(job, s, &method));
+                }
+                Ok(ExitCode::SUCCESS)
+            }
+        };
     }
     let done = statuses
         .iter()

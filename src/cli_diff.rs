@@ -35,9 +35,13 @@ pub fn diff(args: &DiffArgs) -> anyhow::Result<ExitCode> {
             )));
         }
     }
-    let a = io::read(&args.a, args.max_pixels)
+    let limits = io::Limits {
+        max_pixels: args.max_pixels,
+        max_bytes: crate::cli::memory_limit(args.max_memory),
+    };
+    let a = io::read_with(&args.a, &limits)
         .with_context(|| format!("can't read {}", args.a.display()))?;
-    let b = io::read(&args.b, args.max_pixels)
+    let b = io::read_with(&args.b, &limits)
         .with_context(|| format!("can't read {}", args.b.display()))?;
     let (d, per_pixel) = difference(&a.image, &b.image).with_context(|| {
         format!(
@@ -53,8 +57,10 @@ pub fn diff(args: &DiffArgs) -> anyhow::Result<ExitCode> {
     };
     let psnr = if d.psnr.is_finite() {
         format!("{:.3} dB", d.psnr)
-    } else {
+    } else if d.psnr > 0.0 {
         "inf dB".into()
+    } else {
+        "-inf dB".into()
     };
     println!(
         "MAE {:.6}  PSNR {psnr}  max abs {:.6}  differing {} of {} pixels ({:.3}%)  [{scale}]",

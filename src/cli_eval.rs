@@ -85,16 +85,25 @@ pub fn eval(args: &EvalArgs) -> anyhow::Result<ExitCode> {
     if args.crop.is_some() && args.montage.is_none() {
         return Err(usage("--crop goes with --montage"));
     }
-    if args.zoom == Some(0) {
-        return Err(usage("--zoom must be at least 1"));
+    if let Some(z) = args.zoom {
+        if !(1..=crate::report::MAX_ZOOM).contains(&z) {
+            return Err(usage(format!(
+                "--zoom must be from 1 to {} (got {z})",
+                crate::report::MAX_ZOOM
+            )));
+        }
     }
     build_pool(args.threads)?;
 
-    let reference = io::read(&args.reference, args.max_pixels)
+    let limits = io::Limits {
+        max_pixels: args.max_pixels,
+        max_bytes: crate::cli::memory_limit(args.max_memory),
+    };
+    let reference = io::read_with(&args.reference, &limits)
         .with_context(|| format!("can't read {}", args.reference.display()))?;
     let mut rows = Vec::new();
     for input in &args.inputs {
-        let decoded = io::read(input, args.max_pixels)
+        let decoded = io::read_with(input, &limits)
             .with_context(|| format!("can't read {}", input.display()))?;
         let cells = compare(&decoded, &reference, &methods, args.tune)
             .with_context(|| format!("can't score {}", input.display()))?;

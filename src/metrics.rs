@@ -363,8 +363,18 @@ pub fn difference(a: &Image, b: &Image) -> Result<(Difference, Vec<f64>)> {
         .zip(b.color.iter().chain(b.alpha.iter()))
     {
         for (i, (&x, &y)) in pa.iter().zip(pb).enumerate() {
-            let d = (f64::from(x) - f64::from(y)).abs();
-            let d = if d.is_nan() { f64::INFINITY } else { d };
+            // Equal samples (a NaN against a NaN, an Inf against the same Inf included)
+            // don't differ; any other pair with a non-finite side differs infinitely.
+            let d = if x == y || (x.is_nan() && y.is_nan()) {
+                0.0
+            } else {
+                let d = (f64::from(x) - f64::from(y)).abs();
+                if d.is_nan() {
+                    f64::INFINITY
+                } else {
+                    d
+                }
+            };
             abs_sum += d;
             sq_sum += d * d;
             count += 1;

@@ -164,7 +164,13 @@ pub struct Montage<'a> {
     pub rows: Vec<(String, Vec<&'a Image>)>,
 }
 
-/// Renders the montage as an RGB8 buffer, returning `(width, height, pixels)`.
+/// The largest montage magnification.
+pub const MAX_ZOOM: usize = 64;
+/// The largest montage, in pixels (a figure, not a frame: 300 MB of RGB8 at most).
+pub const MAX_MONTAGE_PIXELS: usize = 100_000_000;
+
+/// Renders the montage as an RGB8 buffer, returning `(width, height, pixels)`. A montage
+/// larger than [`MAX_MONTAGE_PIXELS`] is refused before anything is allocated.
 pub fn render_montage(m: &Montage, crop: Crop, zoom: usize) -> Result<(usize, usize, Vec<u8>)> {
     let scale = 2;
     let gap = 4;
@@ -175,7 +181,16 @@ pub fn render_montage(m: &Montage, crop: Crop, zoom: usize) -> Result<(usize, us
         .max()
         .unwrap_or(0)
         + 2 * gap;
-    let (cw, ch) = (crop.w * zoom, crop.h * zoom);
+    let too_big = || {
+        Error::InvalidParameter(format!(
+            "a {}x{} crop at --zoom {zoom} makes a montage of more than {MAX_MONTAGE_PIXELS} pixels: use a smaller --crop or --zoom",
+            crop.w, crop.h
+        ))
+    };
+    let (cw, ch) = (
+        crop.w.checked_mul(zoom).ok_or_else(too_big)?,
+        crop.h.checked_mul(zoom).ok_or_else(too_big)?,
+    );
     let col_w = cw.max(
         m.columns
             .iter()
@@ -184,8 +199,22 @@ pub fn render_montage(m: &Montage, crop: Crop, zoom: usize) -> Result<(usize, us
             .unwrap_or(0),
     );
     let header = 7 * scale + 2 * gap;
-    let width = label_w + m.columns.len() * (col_w + gap) + gap;
-    let height = header + m.rows.len() * (ch + gap) + gap;
+    let width = col_w
+        .checked_add(gap)
+        .and_then(|v| v.checked_mul(m.columns.len()))
+        .and_then(|v| v.checked_add(label_w + gap))
+        .ok_or_else(too_big)?;
+    let height = ch
+        .checked_add(gap)
+        .and_then(|v| v.checked_mul(m.rows.len()))
+        .and_then(|v| v.checked_add(header + gap))
+        .ok_or_else(too_big)?;
+    if width
+        .checked_mul(height)
+        .is_none_or(|p| p > MAX_MONTAGE_PIXELS)
+    {
+        return Err(too_big());
+    }
     let mut buf = vec![32u8; 3 * width * height];
     let white = [235, 235, 235];
     for (i, c) in m.columns.iter().enumerate() {
@@ -203,7 +232,9 @@ pub fn render_montage(m: &Montage, crop: Crop, zoom: usize) -> Result<(usize, us
         let y0 = header + r * (ch + gap);
         draw_text(&mut buf, width, gap, y0 + ch / 2 - 7, label, scale, white);
         for (i, img) in cells.iter().enumerate() {
-            if crop.x + crop.w > img.width || crop.y + crop.h > img.height {
+            if crop.x.checked_add(crop.w).is_none_or(|e| e > img.width)
+                || crop.y.checked_add(crop.h).is_none_or(|e| e > img.height)
+            {
                 return Err(Error::InvalidParameter(format!(
                     "--crop {},{},{},{} does not fit in a {}x{} image",
                     crop.x, crop.y, crop.w, crop.h, img.width, img.height
@@ -229,6 +260,25 @@ pub fn render_montage(m: &Montage, crop: Crop, zoom: usize) -> Result<(usize, us
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huge_montages_are_refused_before_allocating() {
+        let img = Image::new(4, 4, vec![vec![0.5; 16]; 3], None, Transfer::Linear).unwrap();
+        let m = Montage {
+            columns: vec!["a".into()],
+            rows: vec![("r".into(), vec![&img])],
+        };
+        let crop = |x, y, w, h| Crop { x, y, w, h };
+        assert!(render_montage(&m, crop(0, 0, 4, 4), 2).is_ok());
+        for (c, zoom) in [
+            (crop(0, 0, 4, 4), usize::MAX),
+            (crop(0, 0, 4, 4), 1 << 20),
+            (crop(usize::MAX, 0, 4, 4), 1),
+            (crop(0, 0, usize::MAX, 4), 1),
+        ] {
+            assert!(render_montage(&m, c, zoom).is_err(), "{zoom}");
+        }
+    }
 
     #[test]
     fn crop_parses() {

@@ -2,6 +2,7 @@
 //! resuming, JSON records, failures in the middle of a sequence, Ctrl-C, and `awam diff`.
 
 mod common;
+use awam::io;
 use common::{awam, expect_code, fixture, listing};
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -339,7 +340,15 @@ fn skip_existing_resumes_a_batch() {
     frames(d.path(), &[1, 2, 3], |n| format!("s{n}.png"));
     let out = d.path().join("out");
     fs::create_dir(&out).unwrap();
-    fs::write(out.join("s2.png"), b"kept").unwrap();
+    // a complete earlier output is kept; a foreign file in an output's place is not
+    // taken for a finished frame (tests/guarantees.rs has the other cases)
+    fs::copy(
+        fixture("cornell", "cornell_0004spp.png"),
+        out.join("s2.png"),
+    )
+    .unwrap();
+    fs::write(out.join("s3.png"), b"not a frame").unwrap();
+    let kept = fs::read(out.join("s2.png")).unwrap();
     let o = awam(&[
         &"denoise",
         &d.path().join("s?.png"),
@@ -353,7 +362,8 @@ fn skip_existing_resumes_a_batch() {
         err.contains("3 frames: 2 done, 1 skipped, 0 failed"),
         "{err}"
     );
-    assert_eq!(fs::read(out.join("s2.png")).unwrap(), b"kept");
+    assert_eq!(fs::read(out.join("s2.png")).unwrap(), kept);
+    assert!(io::read(&out.join("s3.png"), u64::MAX).is_ok());
     assert!(stdout(&o)
         .lines()
         .any(|l| l.contains("s2.png") && l.contains("\"status\": \"skipped\"")));

@@ -1,0 +1,63 @@
+//! The memory estimate awam refuses frames by, against the real peak of a run. Its own
+//! test binary, so that the children whose peak `getrusage` reports are this test's alone.
+
+mod common;
+use awam::io;
+use common::{awam, expect_code, fixture};
+
+/// Peak resident memory of the largest child process waited for so far, in bytes.
+fn children_peak_rss() -> u64 {
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: getrusage fills the struct it is given and keeps no pointer to it.
+    assert_eq!(
+        unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) },
+        0
+    );
+    usage.ru_maxrss as u64 * 1024
+}
+
+#[test]
+fn the_memory_estimate_covers_the_real_peak() {
+    // One child per size and method, each alone in its own test process so that
+    // RUSAGE_CHILDREN's maximum is that child's: the estimate awam refuses by must be
+    // at least what the run really took.
+    let d = tempfile::tempdir().unwrap();
+    let big = d.path().join("big.exr");
+    // a 2048x1536 float frame: the cornell render tiled 8x8
+    let src = io::read(&fixture("cornell", "cornell_0016spp.exr"), u64::MAX).unwrap();
+    let (w, h) = (src.image.width * 8, src.image.height * 8);
+    let tile = |p: &Vec<f32>| -> Vec<f32> {
+        (0..w * h)
+            .map(|i| p[(i / w % src.image.height) * src.image.width + i % w % src.image.width])
+            .collect()
+    };
+    let image = awam::Image::new(
+        w,
+        h,
+        src.image.color.iter().map(tile).collect(),
+        None,
+        awam::Transfer::Linear,
+    )
+    .unwrap();
+    io::write(&big, &image, None).unwrap();
+    let out = d.path().join("o.exr");
+    let json = awam(&[&"denoise", &big, &"-o", &out, &"--json"]);
+    expect_code(&json, 0);
+    let record = String::from_utf8_lossy(&json.stdout).into_owned();
+    let estimate: u64 = record
+        .split("\"memory_estimate\": ")
+        .nth(1)
+        .and_then(|r| r.split([',', '}']).next())
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no memory_estimate in {record}"));
+    let peak = children_peak_rss();
+    assert!(
+        peak <= estimate,
+        "peak RSS {peak} above the estimate {estimate}"
+    );
+    // and not a wild overestimate that would refuse frames that fit
+    assert!(
+        estimate < 4 * peak,
+        "estimate {estimate} for a peak of {peak}"
+    );
+}
