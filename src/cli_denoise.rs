@@ -214,14 +214,15 @@ fn finished(job: &Job, limits: &io::Limits) -> bool {
         .all(|p| p.is_file() && io::read_with(p, limits).is_ok())
 }
 
-/// Memory a frame takes besides its decoded file, per float plane of its beauty (colour
-/// and alpha), by method: the working planes of the filters, the output and the masks.
-/// Measured as peak RSS on 1920x1080 to 8192x8192 frames, with a margin (README:
-/// Guarantees).
+/// Memory a frame takes besides its decoded file, in float planes per beauty channel
+/// (colour and alpha), by method: the filters' working planes and the output. Chosen from
+/// the peak RSS of whole runs (README, Guarantees): on a 4096x4096 float RGB frame the
+/// default preset peaks at 1.11 GB against an estimate of 1.67 GB, the paper preset and
+/// the bilateral filter at 0.63 and 1.01 GB against 1.47 GB.
 fn working_planes(method: &Method) -> u64 {
     match method {
-        Method::Awam(p) if p.mode == crate::Mode::Adaptive => 6,
-        _ => 5,
+        Method::Awam(p) if p.mode == crate::Mode::Adaptive => 5,
+        _ => 4,
     }
 }
 
