@@ -791,3 +791,35 @@ fn a_link_to_a_device_is_refused_and_stays_a_link() {
         .is_symlink());
     assert_eq!(fs::read_dir(d.path()).unwrap().count(), 1);
 }
+
+#[test]
+fn two_runs_of_the_binary_write_the_same_exr_bytes() {
+    let d = tmp();
+    let src = d.path().join("attrs.exr");
+    let mut layer = rgb_layer(24, 16, true, Compression::ZIP16, &["albedo.R"], 8);
+    for i in 0..12 {
+        layer.attributes.other.insert(
+            Text::from(format!("cycles.ViewLayer.k{i}").as_str()),
+            AttributeValue::I32(i),
+        );
+    }
+    exr::prelude::Image::from_layer(layer)
+        .write()
+        .to_file(&src)
+        .unwrap();
+    let mut outs = Vec::new();
+    for i in 0..2 {
+        let out = d.path().join(format!("run{i}.exr"));
+        let status = std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
+            .arg("denoise")
+            .arg(&src)
+            .arg("-o")
+            .arg(&out)
+            .arg("--quiet")
+            .status()
+            .unwrap();
+        assert!(status.success());
+        outs.push(fs::read(&out).unwrap());
+    }
+    assert!(outs[0] == outs[1], "two runs wrote different bytes");
+}

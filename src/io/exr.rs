@@ -366,12 +366,15 @@ fn footprint_of(meta: &exr::meta::MetaData) -> Result<Footprint> {
                     stored = stored
                         .saturating_add(n.saturating_mul(c.sample_type.bytes_per_sample() as u64));
                 }
-                // The offset table, and blocks being decompressed or compressed in parallel.
+                // The offset table, and the blocks being decompressed or compressed in
+                // parallel (raw and compressed, several queued per thread), plus each
+                // thread's codec tables (PIZ's and DWA's Huffman tables are near 1 MiB).
                 overhead = overhead
                     .saturating_add((h.chunk_count as u64).saturating_mul(8))
                     .saturating_add(
-                        (h.max_block_byte_size() as u64).saturating_mul(2 * (threads + 2)),
-                    );
+                        (h.max_block_byte_size() as u64).saturating_mul(4 * (threads + 2)),
+                    )
+                    .saturating_add((threads + 1) << 20);
             }
             if beauty.is_some() {
                 continue;

@@ -33,10 +33,19 @@ fn footprint_of(decoder: &PngDecoder<BufReader<File>>) -> Footprint {
     let raw = decoder.total_bytes();
     let planes = (w as u64 * h as u64).saturating_mul(channels * 4);
     // Reading holds the decoded buffer and the float planes; writing back adds the
-    // interleaved integer samples and the compressed stream (at most about as large).
+    // interleaved integer samples and the compressed stream, which is built in memory (at
+    // most about as large as the samples, in a buffer grown by doubling), and row buffers.
     let decoded_bytes = raw
         .saturating_add(planes)
-        .saturating_add(raw.saturating_mul(2));
+        .saturating_add(raw.saturating_mul(4))
+        .saturating_add(1 << 20);
+    // 16-bit samples are byte-swapped into a copy once when decoding and once when encoding.
+    let wide = color.bytes_per_pixel() > color.channel_count();
+    let decoded_bytes = if wide {
+        decoded_bytes.saturating_add(raw.saturating_mul(2))
+    } else {
+        decoded_bytes
+    };
     Footprint {
         width: w as usize,
         height: h as usize,
