@@ -431,7 +431,7 @@ pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
     let mut total: u64 = 0;
     for h in meta.headers.iter() {
         check_size(h.layer_size.0, h.layer_size.1, limits.max_pixels)?;
-        total += h.layer_size.0 as u64 * h.layer_size.1 as u64;
+        total = total.saturating_add(h.layer_size.0 as u64 * h.layer_size.1 as u64);
     }
     if total > limits.max_pixels {
         let h = &meta.headers[0];
