@@ -4,8 +4,9 @@
 //! The beauty is the first layer with `R`, `G`, `B` channels (plus `A` when present), or
 //! else the first with a `Y` channel (gray). Its samples may be half or float. Writing an
 //! image that came from an EXR keeps each beauty channel's sample type (half stays half),
-//! the layer's compression and everything else in the file. An EXR made from a PNG is one
-//! float layer with lossless ZIP compression (16 lines a block).
+//! the layer's compression (ZIP in place of a lossy one) and everything else in the file;
+//! a finite value beyond half's range is written as ±65504, not infinity. An EXR made from
+//! a PNG is one float layer with lossless ZIP compression (16 lines a block).
 
 use super::{atomic, check_size, Decoded, Footprint, Limits, Source};
 use crate::error::{Error, Result};

@@ -2,7 +2,19 @@
 //!
 //! The format comes from the file name's extension; the content must agree (PNG bytes in a
 //! `.exr` file are refused, not guessed at). Every write goes through [`atomic`], so a
-//! failed or interrupted run never leaves a half-written or damaged file.
+//! failed or interrupted run never leaves a half-written or damaged file; a symbolic link
+//! at the output is written through to its target and kept. Only regular files are read or
+//! replaced (a FIFO, device or folder is refused before it is opened).
+//!
+//! Memory: [`footprint`] tells from a file's header alone what reading it and writing it
+//! back takes (every channel of every EXR part, the float planes, the write's buffers), and
+//! [`read_with`] refuses a file above [`Limits::max_bytes`] before decoding any pixel.
+//!
+//! EXR output is byte-identical from run to run (header attributes are written in name
+//! order). A layer whose input compression is lossy (DWAA, DWAB, B44, B44A, PXR24 on
+//! float) is written as ZIP, so its untouched channels come back exactly as decoded
+//! ([`lossless_substitutions`]). Mip- and rip-mapped tiles (textures) and compressions the
+//! exr crate cannot decode (HTJ2K, ZSTD) are refused as unsupported.
 //!
 //! PNG ↔ EXR: PNG holds sRGB-encoded values, EXR linear ones. Reading a PNG gives values on
 //! the 0–255 scale; writing it to EXR applies the sRGB decoding curve (alpha is only

@@ -30,7 +30,7 @@ fn footprint_of(decoder: &PngDecoder<BufReader<File>>) -> Footprint {
     let (w, h) = decoder.dimensions();
     let color = decoder.color_type();
     let channels = u64::from(color.channel_count());
-    let raw = decoder.total_bytes();
+    let raw = (u64::from(w) * u64::from(h)).saturating_mul(u64::from(color.bytes_per_pixel()));
     let planes = (w as u64 * h as u64).saturating_mul(channels * 4);
     // Reading holds the decoded buffer and the float planes; writing back adds the
     // interleaved integer samples and the compressed stream, which is built in memory (at
