@@ -724,8 +724,14 @@ fn folders_as_input_or_output_get_clear_messages() {
     assert!(msg.contains("folder"), "{msg}");
     let img = awam::Image::new(2, 2, vec![vec![1.0; 4]], None, awam::Transfer::Linear).unwrap();
     let msg = io::write(&dir, &img, None).unwrap_err().to_string();
-    assert!(msg.contains("is a folder, not a file"), "{msg}");
+    assert!(msg.contains("is a folder"), "{msg}");
     assert!(dir.is_dir());
+    let slash = d.path().join("out/");
+    let msg = io::write(&slash, &img, None).unwrap_err().to_string();
+    assert!(msg.contains("is a folder, not an image file name"), "{msg}");
+    fs::create_dir(d.path().join("out")).unwrap();
+    let msg = io::write(&slash, &img, None).unwrap_err().to_string();
+    assert!(msg.contains("is a folder"), "{msg}");
     let missing = d.path().join("nope").join("o.exr");
     let msg = io::write(&missing, &img, None).unwrap_err().to_string();
     assert!(msg.contains("does not exist"), "{msg}");

@@ -41,6 +41,12 @@ pub enum Format {
 impl Format {
     /// The format a file name asks for, from its extension (case-insensitive).
     pub fn from_path(path: &Path) -> Result<Format> {
+        if path.as_os_str().as_encoded_bytes().ends_with(b"/") || path.is_dir() {
+            return Err(Error::InvalidParameter(format!(
+                "{} is a folder, not an image file name",
+                path.display()
+            )));
+        }
         let ext = path
             .extension()
             .and_then(|e| e.to_str())
