@@ -200,7 +200,13 @@ fn cgroup_available() -> Option<u64> {
         };
         let rel = rel.trim_start_matches('/');
         let (base, max_file, cur_file) = if controllers.is_empty() {
-            (root.to_path_buf(), "memory.max", "memory.current")
+            // v2 alone at the root, or beside v1 under `unified` (hybrid hierarchy).
+            let v2 = if root.join("cgroup.controllers").exists() {
+                root.to_path_buf()
+            } else {
+                root.join("unified")
+            };
+            (v2, "memory.max", "memory.current")
         } else if controllers.split(',').any(|c| c == "memory") {
             (
                 root.join("memory"),
@@ -370,4 +376,16 @@ pub(crate) fn check_size(width: usize, height: usize, limit: u64) -> Result<()> 
         )));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn meminfo_available_is_read_in_bytes() {
+        let s = "MemTotal:       32000000 kB\nMemFree:  100 kB\nMemAvailable:   23293064 kB\n";
+        assert_eq!(meminfo_available(s), Some(23_293_064 * 1024));
+        assert_eq!(meminfo_available("MemTotal: 5 kB\n"), None);
+    }
 }
