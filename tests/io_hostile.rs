@@ -724,8 +724,14 @@ fn folders_as_input_or_output_get_clear_messages() {
     assert!(msg.contains("folder"), "{msg}");
     let img = awam::Image::new(2, 2, vec![vec![1.0; 4]], None, awam::Transfer::Linear).unwrap();
     let msg = io::write(&dir, &img, None).unwrap_err().to_string();
-    assert!(msg.contains("is a folder, not a file"), "{msg}");
+    assert!(msg.contains("is a folder"), "{msg}");
     assert!(dir.is_dir());
+    let slash = d.path().join("out/");
+    let msg = io::write(&slash, &img, None).unwrap_err().to_string();
+    assert!(msg.contains("is a folder, not an image file name"), "{msg}");
+    fs::create_dir(d.path().join("out")).unwrap();
+    let msg = io::write(&slash, &img, None).unwrap_err().to_string();
+    assert!(msg.contains("is a folder"), "{msg}");
     let missing = d.path().join("nope").join("o.exr");
     let msg = io::write(&missing, &img, None).unwrap_err().to_string();
     assert!(msg.contains("does not exist"), "{msg}");
@@ -790,4 +796,36 @@ fn a_link_to_a_device_is_refused_and_stays_a_link() {
         .file_type()
         .is_symlink());
     assert_eq!(fs::read_dir(d.path()).unwrap().count(), 1);
+}
+
+#[test]
+fn two_runs_of_the_binary_write_the_same_exr_bytes() {
+    let d = tmp();
+    let src = d.path().join("attrs.exr");
+    let mut layer = rgb_layer(24, 16, true, Compression::ZIP16, &["albedo.R"], 8);
+    for i in 0..12 {
+        layer.attributes.other.insert(
+            Text::from(format!("cycles.ViewLayer.k{i}").as_str()),
+            AttributeValue::I32(i),
+        );
+    }
+    exr::prelude::Image::from_layer(layer)
+        .write()
+        .to_file(&src)
+        .unwrap();
+    let mut outs = Vec::new();
+    for i in 0..2 {
+        let out = d.path().join(format!("run{i}.exr"));
+        let status = std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
+            .arg("denoise")
+            .arg(&src)
+            .arg("-o")
+            .arg(&out)
+            .arg("--quiet")
+            .status()
+            .unwrap();
+        assert!(status.success());
+        outs.push(fs::read(&out).unwrap());
+    }
+    assert!(outs[0] == outs[1], "two runs wrote different bytes");
 }

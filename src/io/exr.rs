@@ -4,8 +4,9 @@
 //! The beauty is the first layer with `R`, `G`, `B` channels (plus `A` when present), or
 //! else the first with a `Y` channel (gray). Its samples may be half or float. Writing an
 //! image that came from an EXR keeps each beauty channel's sample type (half stays half),
-//! the layer's compression and everything else in the file. An EXR made from a PNG is one
-//! float layer with lossless ZIP compression (16 lines a block).
+//! the layer's compression (ZIP in place of a lossy one) and everything else in the file;
+//! a finite value beyond half's range is written as ±65504, not infinity. An EXR made from
+//! a PNG is one float layer with lossless ZIP compression (16 lines a block).
 
 use super::{atomic, check_size, Decoded, Footprint, Limits, Source};
 use crate::error::{Error, Result};
@@ -366,12 +367,15 @@ fn footprint_of(meta: &exr::meta::MetaData) -> Result<Footprint> {
                     stored = stored
                         .saturating_add(n.saturating_mul(c.sample_type.bytes_per_sample() as u64));
                 }
-                // The offset table, and blocks being decompressed or compressed in parallel.
+                // The offset table, and the blocks being decompressed or compressed in
+                // parallel (raw and compressed, several queued per thread), plus each
+                // thread's codec tables (PIZ's and DWA's Huffman tables are near 1 MiB).
                 overhead = overhead
                     .saturating_add((h.chunk_count as u64).saturating_mul(8))
                     .saturating_add(
-                        (h.max_block_byte_size() as u64).saturating_mul(2 * (threads + 2)),
-                    );
+                        (h.max_block_byte_size() as u64).saturating_mul(4 * (threads + 2)),
+                    )
+                    .saturating_add((threads + 1) << 20);
             }
             if beauty.is_some() {
                 continue;
@@ -428,7 +432,7 @@ pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
     let mut total: u64 = 0;
     for h in meta.headers.iter() {
         check_size(h.layer_size.0, h.layer_size.1, limits.max_pixels)?;
-        total += h.layer_size.0 as u64 * h.layer_size.1 as u64;
+        total = total.saturating_add(h.layer_size.0 as u64 * h.layer_size.1 as u64);
     }
     if total > limits.max_pixels {
         let h = &meta.headers[0];

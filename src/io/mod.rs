@@ -2,7 +2,19 @@
 //!
 //! The format comes from the file name's extension; the content must agree (PNG bytes in a
 //! `.exr` file are refused, not guessed at). Every write goes through [`atomic`], so a
-//! failed or interrupted run never leaves a half-written or damaged file.
+//! failed or interrupted run never leaves a half-written or damaged file; a symbolic link
+//! at the output is written through to its target and kept. Only regular files are read or
+//! replaced (a FIFO, device or folder is refused before it is opened).
+//!
+//! Memory: [`footprint`] tells from a file's header alone what reading it and writing it
+//! back takes (every channel of every EXR part, the float planes, the write's buffers), and
+//! [`read_with`] refuses a file above [`Limits::max_bytes`] before decoding any pixel.
+//!
+//! EXR output is byte-identical from run to run (header attributes are written in name
+//! order). A layer whose input compression is lossy (DWAA, DWAB, B44, B44A, PXR24 on
+//! float) is written as ZIP, so its untouched channels come back exactly as decoded
+//! ([`lossless_substitutions`]). Mip- and rip-mapped tiles (textures) and compressions the
+//! exr crate cannot decode (HTJ2K, ZSTD) are refused as unsupported.
 //!
 //! PNG ↔ EXR: PNG holds sRGB-encoded values, EXR linear ones. Reading a PNG gives values on
 //! the 0–255 scale; writing it to EXR applies the sRGB decoding curve (alpha is only
@@ -29,6 +41,12 @@ pub enum Format {
 impl Format {
     /// The format a file name asks for, from its extension (case-insensitive).
     pub fn from_path(path: &Path) -> Result<Format> {
+        if path.as_os_str().as_encoded_bytes().ends_with(b"/") || path.is_dir() {
+            return Err(Error::InvalidParameter(format!(
+                "{} is a folder, not an image file name",
+                path.display()
+            )));
+        }
         let ext = path
             .extension()
             .and_then(|e| e.to_str())
@@ -182,7 +200,13 @@ fn cgroup_available() -> Option<u64> {
         };
         let rel = rel.trim_start_matches('/');
         let (base, max_file, cur_file) = if controllers.is_empty() {
-            (root.to_path_buf(), "memory.max", "memory.current")
+            // v2 alone at the root, or beside v1 under `unified` (hybrid hierarchy).
+            let v2 = if root.join("cgroup.controllers").exists() {
+                root.to_path_buf()
+            } else {
+                root.join("unified")
+            };
+            (v2, "memory.max", "memory.current")
         } else if controllers.split(',').any(|c| c == "memory") {
             (
                 root.join("memory"),
@@ -352,4 +376,16 @@ pub(crate) fn check_size(width: usize, height: usize, limit: u64) -> Result<()> 
         )));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn meminfo_available_is_read_in_bytes() {
+        let s = "MemTotal:       32000000 kB\nMemFree:  100 kB\nMemAvailable:   23293064 kB\n";
+        assert_eq!(meminfo_available(s), Some(23_293_064 * 1024));
+        assert_eq!(meminfo_available("MemTotal: 5 kB\n"), None);
+    }
 }
