@@ -25,13 +25,15 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::OnceLock;
 
 /// Pixels a fuzzed header may declare before the reader must refuse it (16K × 16K, the
-/// CLI's default); the memory limit below is what keeps a fuzzed header from taking the
-/// machine.
-pub const MAX_PIXELS: u64 = 1 << 22;
+/// CLI's default).
+pub const MAX_PIXELS: u64 = io::DEFAULT_MAX_PIXELS;
+/// Bytes reading a fuzzed file and writing it back may take: what keeps a small file with
+/// a huge header from taking the machine (the fuzzers run with a 2 GiB RSS limit).
+pub const MAX_BYTES: u64 = 512 << 20;
 
-/// Reads a file the way the fuzz targets do: with a pixel limit.
+/// Reads a file the way the fuzz targets do: within [`MAX_PIXELS`] and [`MAX_BYTES`].
 pub fn read(path: &Path) -> awam::Result<Decoded> {
-    io::read(path, MAX_PIXELS)
+    io::read_with(path, &io::Limits::new(MAX_PIXELS, MAX_BYTES))
 }
 
 /// A folder of its own under /dev/shm (or the temp folder where there is none) for the
@@ -182,44 +184,135 @@ fn stored(v: f32, ty: SampleType) -> f32 {
     }
 }
 
+/// Every layer and channel of an EXR file as the exr crate decodes it (as awam reads it).
+fn exr_layers(path: &Path) -> exr::image::FlatImage {
+    use exr::prelude::{ReadChannels, ReadLayers};
+    exr::prelude::read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .all_layers()
+        .all_attributes()
+        .pedantic()
+        .from_file(path)
+        .unwrap_or_else(|e| panic!("the exr crate refuses what awam read: {e}"))
+}
+
+/// The beauty layer's index and channel names, by awam's rule: the first layer with R, G
+/// and B (and A), or else the first with Y (and A).
+fn beauty_of(file: &exr::image::FlatImage) -> (usize, Vec<&'static str>) {
+    let has = |l: &exr::prelude::Layer<exr::prelude::AnyChannels<exr::prelude::FlatSamples>>,
+               n: &str| l.channel_data.list.iter().any(|c| c.name.eq(n));
+    let layers = &file.layer_data;
+    let (li, mut names) = match layers
+        .iter()
+        .position(|l| has(l, "R") && has(l, "G") && has(l, "B"))
+    {
+        Some(li) => (li, vec!["R", "G", "B"]),
+        None => (
+            layers
+                .iter()
+                .position(|l| has(l, "Y"))
+                .expect("a beauty layer"),
+            vec!["Y"],
+        ),
+    };
+    if has(&layers[li], "A") {
+        names.push("A");
+    }
+    (li, names)
+}
+
+fn flat_bits(s: &exr::prelude::FlatSamples) -> Vec<u32> {
+    use exr::prelude::FlatSamples;
+    match s {
+        FlatSamples::F16(v) => v.iter().map(|x| u32::from(x.to_bits())).collect(),
+        FlatSamples::F32(v) => v.iter().map(|x| x.to_bits()).collect(),
+        FlatSamples::U32(v) => v.clone(),
+    }
+}
+
+/// Every channel outside the beauty comes back with the same name, type and bits, and no
+/// layer is added, lost or resized.
+fn untouched_channels_kept(input: &Path, output: &Path) {
+    let (a, b) = (exr_layers(input), exr_layers(output));
+    assert_eq!(
+        a.layer_data.len(),
+        b.layer_data.len(),
+        "the layer count changed"
+    );
+    let (beauty, names) = beauty_of(&a);
+    for (li, (la, lb)) in a.layer_data.iter().zip(&b.layer_data).enumerate() {
+        assert_eq!(la.size, lb.size, "layer {li} changed size");
+        assert_eq!(
+            la.attributes.layer_name, lb.attributes.layer_name,
+            "layer {li} changed name"
+        );
+        let (ca, cb) = (&la.channel_data.list, &lb.channel_data.list);
+        assert_eq!(ca.len(), cb.len(), "layer {li} changed its channel count");
+        for (x, y) in ca.iter().zip(cb) {
+            assert_eq!(x.name, y.name, "layer {li}: channel order or name changed");
+            if li == beauty && names.iter().any(|n| x.name.eq(n)) {
+                continue;
+            }
+            assert!(
+                flat_bits(&x.sample_data) == flat_bits(&y.sample_data)
+                    && std::mem::discriminant(&x.sample_data)
+                        == std::mem::discriminant(&y.sample_data),
+                "layer {li} channel {}: samples changed",
+                x.name
+            );
+        }
+    }
+}
+
 /// `data` as an `.exr` file: decoding must not panic; a decoded image must write back into
-/// its own structure, read again with the same beauty (bit for bit in its sample types),
-/// and a second decode of the input must write the same bytes.
+/// its own structure, read again with the same beauty (bit for bit in its sample types)
+/// and every other channel unchanged, and a second decode of the input must write the same
+/// bytes.
 pub fn exr_decode(s: &Scratch, data: &[u8]) {
     let input = s.path("in.exr");
     let out = s.path("out.exr");
     let out2 = s.path("out2.exr");
     let _clean = Cleanup(vec![input.clone(), out.clone(), out2.clone()]);
     fs::write(&input, data).expect("write the input");
-    let Ok(first) = read(&input) else { return };
+    let Ok(mut first) = read(&input) else { return };
     check_shape(&first.image, Transfer::Linear);
     let Source::Exr(src) = &first.source else {
         panic!("an EXR decoded with a non-EXR source")
     };
     let types = src.sample_types().to_vec();
-    let beauty = planes(&first.image);
     assert_eq!(
         types.len(),
-        beauty.len(),
+        planes(&first.image).len(),
         "one sample type per beauty plane"
     );
-    io::write(&out, &first.image, Some(&first.source))
+    io::write(&out, &first.image, Some(&mut first.source))
         .unwrap_or_else(|e| panic!("a decoded EXR must write back: {e}"));
-    let second = read(&out).unwrap_or_else(|e| panic!("awam's own EXR must read back: {e}"));
-    same_shape(&first.image, &second.image, "EXR round trip");
-    let Source::Exr(src2) = &second.source else {
-        panic!("an EXR decoded with a non-EXR source")
-    };
-    assert_eq!(src2.sample_types(), &types[..], "sample types changed");
-    for (i, (a, b)) in beauty.iter().zip(planes(&second.image)).enumerate() {
-        let want: Vec<f32> = a.iter().map(|&v| stored(v, types[i])).collect();
-        same_bits(&want, b, &format!("EXR beauty plane {i} ({:?})", types[i]));
+    {
+        let second = read(&out).unwrap_or_else(|e| panic!("awam's own EXR must read back: {e}"));
+        same_shape(&first.image, &second.image, "EXR round trip");
+        let Source::Exr(src2) = &second.source else {
+            panic!("an EXR decoded with a non-EXR source")
+        };
+        assert_eq!(src2.sample_types(), &types[..], "sample types changed");
+        for (i, (a, b)) in planes(&first.image)
+            .into_iter()
+            .zip(planes(&second.image))
+            .enumerate()
+        {
+            let want: Vec<f32> = a.iter().map(|&v| stored(v, types[i])).collect();
+            same_bits(&want, b, &format!("EXR beauty plane {i} ({:?})", types[i]));
+        }
     }
+    drop(first);
+    untouched_channels_kept(&input, &out);
     // The same file decoded again must give the same output bytes (no order taken from a
     // hash map's per-process seed).
-    let again = read(&input).unwrap_or_else(|e| panic!("a second decode failed: {e}"));
-    io::write(&out2, &again.image, Some(&again.source))
+    let mut again = read(&input).unwrap_or_else(|e| panic!("a second decode failed: {e}"));
+    io::write(&out2, &again.image, Some(&mut again.source))
         .unwrap_or_else(|e| panic!("a second write failed: {e}"));
+    drop(again);
     let (a, b) = (fs::read(&out).unwrap(), fs::read(&out2).unwrap());
     assert!(a == b, "two decodes of one EXR wrote different bytes");
 }
@@ -233,7 +326,7 @@ pub fn png_decode(s: &Scratch, data: &[u8]) {
     let exr_out = s.path("out.exr");
     let _clean = Cleanup(vec![input.clone(), out.clone(), exr_out.clone()]);
     fs::write(&input, data).expect("write the input");
-    let Ok(first) = read(&input) else { return };
+    let Ok(mut first) = read(&input) else { return };
     check_shape(&first.image, Transfer::Srgb255);
     let Source::Png { bit_depth } = first.source else {
         panic!("a PNG decoded with a non-PNG source")
@@ -244,7 +337,7 @@ pub fn png_decode(s: &Scratch, data: &[u8]) {
             panic!("a PNG sample decoded to {v}");
         }
     }
-    io::write(&out, &first.image, Some(&first.source))
+    io::write(&out, &first.image, Some(&mut first.source))
         .unwrap_or_else(|e| panic!("a decoded PNG must write back: {e}"));
     let second = read(&out).unwrap_or_else(|e| panic!("awam's own PNG must read back: {e}"));
     same_shape(&first.image, &second.image, "PNG round trip");
