@@ -35,7 +35,12 @@ pub fn normalize_log_weights(w: &mut [f64]) {
 /// (≥ [`EPSILON`] for κ ≤ 0).
 pub fn power_mean(values: &[f64], weights: &[f64], kappa: f64) -> f64 {
     debug_assert_eq!(values.len(), weights.len());
-    let floor = if kappa <= 0.0 { EPSILON } else { 0.0 };
+    // the geometric mean (|κ| below KAPPA_ZERO, either sign) takes logarithms: floored too
+    let floor = if kappa <= 0.0 || kappa.abs() < KAPPA_ZERO {
+        EPSILON
+    } else {
+        0.0
+    };
     let clamp = |p: f64| p.max(floor);
     if kappa == 1.0 {
         values
@@ -56,7 +61,41 @@ pub fn power_mean(values: &[f64], weights: &[f64], kappa: f64) -> f64 {
             .zip(weights)
             .map(|(&p, &w)| w * clamp(p).powf(kappa))
             .sum();
-        s.powf(1.0 / kappa)
+        if s.is_finite() && s > 0.0 {
+            let m = s.powf(1.0 / kappa);
+            if m.is_finite() {
+                return m;
+            }
+        }
+        scaled_power_mean(values, weights, kappa, floor)
+    }
+}
+
+/// The power mean for |κ| so large, or values so extreme, that some `p^κ` overflows or all
+/// underflow: `M(p) = c · M(p / c)` with c the largest value (κ > 0) or the smallest
+/// (κ < 0), so that every `(p / c)^κ` is at most 1 and the one of c is 1.
+fn scaled_power_mean(values: &[f64], weights: &[f64], kappa: f64, floor: f64) -> f64 {
+    let clamped = values.iter().map(|&p| p.max(floor));
+    let c = if kappa > 0.0 {
+        clamped.fold(0.0, f64::max)
+    } else {
+        clamped.fold(f64::INFINITY, f64::min)
+    };
+    if c == 0.0 || !c.is_finite() {
+        return c.clamp(0.0, f64::MAX);
+    }
+    let s: f64 = values
+        .iter()
+        .zip(weights)
+        .map(|(&p, &w)| w * (p.max(floor) / c).powf(kappa))
+        .sum();
+    let m = c * s.powf(1.0 / kappa);
+    if m.is_finite() {
+        m
+    } else {
+        // s underflowed (the extreme value carries almost no weight): the mean lies
+        // between the values, c is the nearest bound that is still finite
+        c
     }
 }
 
@@ -113,6 +152,36 @@ mod tests {
     #[test]
     fn kappa_two_is_the_weighted_quadratic_mean() {
         // sqrt(0.5*9 + 0.5*16) = sqrt(12.5)
+        assert!(close(
+            power_mean(&[3.0, 4.0], &[0.5, 0.5], 2.0),
+            12.5f64.sqrt()
+        ));
+    }
+
+    #[test]
+    fn large_kappa_and_extreme_values_stay_finite() {
+        // issue 9: (3.4e38)^20 overflows, (1e-6)^-100 too; the power mean is between the
+        // values
+        for kappa in [20.0, 100.0, -20.0, -100.0, 1e-8, -1e-8, 5e-324, 0.5, 2.0] {
+            for values in [
+                [3.4e38, 1.0],
+                [3.4e38, 3.4e38],
+                [0.0, 1e-300],
+                [1e-6, 1e30],
+                [5.0, 7.0],
+            ] {
+                let m = power_mean(&values, &[0.5, 0.5], kappa);
+                let lo = values[0]
+                    .min(values[1])
+                    .max(if kappa < 1e-9 { EPSILON } else { 0.0 });
+                let hi = values[0].max(values[1]).max(lo);
+                assert!(
+                    m.is_finite() && m >= lo * (1.0 - 1e-6) && m <= hi * (1.0 + 1e-6),
+                    "kappa {kappa} of {values:?}: {m}"
+                );
+            }
+        }
+        // unchanged where the direct sum is fine
         assert!(close(
             power_mean(&[3.0, 4.0], &[0.5, 0.5], 2.0),
             12.5f64.sqrt()

@@ -29,6 +29,17 @@ pub enum Method {
     },
 }
 
+/// The largest [`Method::reach`] of an accepted method: the default mode's largest window
+/// (255) has radius 127; the baselines' windows are capped below it.
+pub const MAX_REACH: usize = crate::params::MAX_WINDOW / 2;
+
+/// The largest Gaussian σ accepted: its kernel (`round(6σ + 1) | 1` taps) is 241 wide.
+pub const MAX_SIGMA: f64 = 40.0;
+
+/// The largest bilateral σ_space accepted with `--diameter 0`: the derived radius
+/// `round(1.5 σ)` is then at most 50, as with the largest diameter (101).
+pub const MAX_SIGMA_SPACE: f64 = 33.0;
+
 /// The method names `--method` and `--methods` accept, in table order.
 pub const NAMES: [&str; 5] = ["awam", "median", "gaussian", "bilateral", "nlmeans"];
 
@@ -89,6 +100,23 @@ impl Method {
         }
     }
 
+    /// How far from a pixel the method reads, in pixels (Chebyshev distance): the radius of
+    /// its largest window or kernel, as the filters derive it from the parameters. The work
+    /// per pixel and the padding grow with it.
+    pub fn reach(&self) -> usize {
+        match *self {
+            Method::Awam(p) => p.reach(),
+            Method::Median { radius } => radius,
+            Method::Gaussian { sigma } => gaussian::radius(sigma),
+            Method::Bilateral {
+                diameter,
+                sigma_space,
+                ..
+            } => bilateral::radius(diameter, sigma_space),
+            Method::NlMeans { patch, search, .. } => patch / 2 + search / 2,
+        }
+    }
+
     /// Checks the parameters; messages name the CLI flag.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidParameter(m));
@@ -107,7 +135,17 @@ impl Method {
                 bad(format!("--radius must be from 1 to 50 (got {radius})"))
             }
             Method::Median { .. } => Ok(()),
-            Method::Gaussian { sigma } => pos("sigma", sigma),
+            Method::Gaussian { sigma } => {
+                pos("sigma", sigma)?;
+                if sigma > MAX_SIGMA {
+                    return bad(format!(
+                        "--sigma must be at most {MAX_SIGMA} (got {sigma}): the kernel would \
+                         be wider than {} pixels",
+                        2 * MAX_REACH + 1
+                    ));
+                }
+                Ok(())
+            }
             Method::Bilateral {
                 diameter,
                 sigma_color,
@@ -119,7 +157,14 @@ impl Method {
                     ));
                 }
                 pos("sigma-color", sigma_color)?;
-                pos("sigma-space", sigma_space)
+                pos("sigma-space", sigma_space)?;
+                if diameter == 0 && sigma_space > MAX_SIGMA_SPACE {
+                    return bad(format!(
+                        "--sigma-space must be at most {MAX_SIGMA_SPACE} with --diameter 0 \
+                         (got {sigma_space}): the derived diameter 3 sigma would pass 101"
+                    ));
+                }
+                Ok(())
             }
             Method::NlMeans { h, patch, search } => {
                 pos("h", h)?;
@@ -144,8 +189,18 @@ impl Method {
             return Ok(crate::denoise(input, p)?.image);
         }
         let (w, h) = (input.width, input.height);
+        // The 0-255 values an 8-bit frame can hold: out-of-range samples clipped, NaN as 0
+        // (as `linear_to_srgb` does for linear input).
         let planes: Vec<Vec<f32>> = match input.transfer {
-            Transfer::Srgb255 => input.color.clone(),
+            Transfer::Srgb255 => input
+                .color
+                .iter()
+                .map(|p| {
+                    p.iter()
+                        .map(|&v| if v.is_nan() { 0.0 } else { v.clamp(0.0, 255.0) })
+                        .collect()
+                })
+                .collect(),
             Transfer::Linear => input
                 .color
                 .iter()

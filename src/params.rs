@@ -9,6 +9,9 @@ use crate::error::{Error, Result};
 /// pointless on any real frame and would only make a typo look like a hang.
 pub const MAX_WINDOW: usize = 255;
 
+/// Smallest σ_I accepted (both modes).
+pub const MIN_SIGMA_I: f64 = 1e-6;
+
 /// Which algorithm the parameters drive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
@@ -93,6 +96,11 @@ impl Params {
         }
     }
 
+    /// How far from a pixel the model reads, in pixels: the largest window's radius.
+    pub fn reach(&self) -> usize {
+        self.max_window / 2
+    }
+
     /// Checks every range; the message names the CLI flag.
     pub fn validate(&self) -> Result<()> {
         let bad = |msg: String| Err(Error::InvalidParameter(msg));
@@ -142,9 +150,10 @@ impl Params {
         if self.beta <= 1.0 {
             return bad(format!("--beta must be greater than 1 (got {})", self.beta));
         }
-        if self.sigma_i <= 0.0 {
+        if self.sigma_i < MIN_SIGMA_I {
             return bad(format!(
-                "--sigma-i must be greater than 0 (got {})",
+                "--sigma-i must be at least {MIN_SIGMA_I} (got {}): below it the photometric \
+                 weights of every neighbour underflow to 0",
                 self.sigma_i
             ));
         }

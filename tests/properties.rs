@@ -128,3 +128,183 @@ proptest! {
         prop_assert_eq!(a.noisy_mask, b.noisy_mask);
     }
 }
+
+/// A number from anywhere: the usual range, every order of magnitude of f64 with either
+/// sign, and the special values (0, −0, the smallest subnormal, the largest finite, ±∞, NaN).
+fn wide_f64(lo: f64, hi: f64) -> impl Strategy<Value = f64> {
+    prop_oneof![
+        24 => lo..hi,
+        2 => (-330i32..=310, 1.0f64..10.0, prop::bool::ANY)
+            .prop_map(|(e, m, neg)| if neg { -m } else { m } * 10f64.powi(e)),
+        1 => prop::sample::select(vec![
+            0.0,
+            -0.0,
+            5e-324,
+            f64::MIN_POSITIVE,
+            1e-300,
+            1.0,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ]),
+    ]
+}
+
+/// A size or count: mostly small (so that a case stays cheap), sometimes at or past a limit.
+fn wide_usize() -> impl Strategy<Value = usize> {
+    prop_oneof![
+        8 => 0usize..12,
+        1 => 0usize..64,
+        1 => prop::sample::select(vec![49, 50, 51, 52, 101, 127, 128, 254, 255, 256, 257, usize::MAX]),
+    ]
+}
+
+/// An odd window side, sometimes any size.
+fn wide_window() -> impl Strategy<Value = usize> {
+    prop_oneof![8 => (1usize..6).prop_map(|k| 2 * k + 1), 1 => wide_usize()]
+}
+
+/// AWAM-MC parameters from (and just outside) every range, in either mode.
+fn wide_params() -> impl Strategy<Value = Params> {
+    (
+        prop::bool::ANY,
+        (
+            wide_window(),
+            prop_oneof![4 => (0usize..3).prop_map(|g| 2 * g), 1 => wide_usize()],
+            prop_oneof![4 => 0usize..60, 1 => wide_usize()],
+        ),
+        wide_f64(0.0, 10.0),
+        wide_f64(0.0, 10.0),
+        wide_f64(0.9, 3.0),
+        wide_f64(0.0, 30.0),
+        wide_f64(-3.0, 3.0),
+    )
+        .prop_map(
+            |(
+                paper,
+                (window, max_window, min_clean),
+                threshold,
+                firefly_k,
+                beta,
+                sigma_i,
+                kappa,
+            )| {
+                Params {
+                    mode: if paper { Mode::Paper } else { Mode::Adaptive },
+                    window,
+                    // mostly near the window, so that more cases are accepted
+                    max_window: if max_window < 8 {
+                        window.saturating_add(max_window)
+                    } else {
+                        max_window
+                    },
+                    min_clean,
+                    threshold,
+                    firefly_k,
+                    beta,
+                    sigma_i,
+                    kappa,
+                }
+            },
+        )
+}
+
+/// Every method, with parameters from (and just outside) every range.
+fn wide_method() -> impl Strategy<Value = awam::Method> {
+    use awam::Method;
+    prop_oneof![
+        3 => wide_params().prop_map(Method::Awam),
+        1 => prop_oneof![4 => 1usize..4, 1 => wide_usize()].prop_map(|radius| Method::Median { radius }),
+        1 => wide_f64(0.0, 5.0).prop_map(|sigma| Method::Gaussian { sigma }),
+        1 => (
+            prop_oneof![4 => -2i32..12, 1 => prop::sample::select(vec![i32::MIN, 0, 100, 101, 102, i32::MAX])],
+            wide_f64(0.0, 200.0),
+            wide_f64(0.0, 10.0),
+        )
+            .prop_map(|(diameter, sigma_color, sigma_space)| Method::Bilateral {
+                diameter,
+                sigma_color,
+                sigma_space,
+            }),
+        1 => (wide_f64(0.0, 50.0), wide_window(), wide_window())
+            .prop_map(|(h, patch, search)| Method::NlMeans { h, patch, search }),
+    ]
+}
+
+/// A sample of any kind a file or a caller can hand in.
+fn wild_sample(hi: f32) -> impl Strategy<Value = f32> {
+    prop_oneof![
+        6 => 0f32..hi,
+        2 => (-45i32..=38, 1.0f32..3.4).prop_map(|(e, m)| m * 10f32.powi(e)),
+        1 => prop::sample::select(vec![
+            0.0,
+            -0.0,
+            1e-45,
+            1e-40,
+            f32::MIN_POSITIVE,
+            -1.0,
+            -f32::MAX,
+            1e15,
+            1e30,
+            f32::MAX,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ]),
+    ]
+}
+
+/// Small images of wild content: mixed samples, or every sample the same wild value.
+fn wild_image() -> impl Strategy<Value = Image> {
+    (
+        1usize..=24,
+        1usize..=24,
+        prop::bool::ANY,
+        prop::bool::ANY,
+        prop::bool::ANY,
+        prop::bool::ANY,
+    )
+        .prop_flat_map(|(w, h, rgb, alpha, linear, uniform)| {
+            let c = if rgb { 3 } else { 1 };
+            let transfer = if linear {
+                Transfer::Linear
+            } else {
+                Transfer::Srgb255
+            };
+            let hi = if linear { 4.0 } else { 255.0 };
+            let n = w * h;
+            (
+                prop::collection::vec(prop::collection::vec(wild_sample(hi), n), c),
+                wild_sample(hi),
+                prop::collection::vec(0f32..1.0, n),
+            )
+                .prop_map(move |(mut color, v, a)| {
+                    if uniform {
+                        color.iter_mut().for_each(|p| p.fill(v));
+                    }
+                    Image::new(w, h, color, alpha.then_some(a), transfer).unwrap()
+                })
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 160, ..ProptestConfig::default() })]
+
+    /// Issue 9: every parameter is either refused, or gives a finite result (whatever the
+    /// input holds) while reading at most `MAX_REACH` pixels away, which bounds the time
+    /// and the memory per pixel.
+    #[test]
+    fn every_accepted_parameter_gives_a_finite_result(method in wide_method(), img in wild_image()) {
+        if method.validate().is_err() {
+            return Ok(());
+        }
+        prop_assert!(method.reach() <= awam::method::MAX_REACH, "{:?} reaches {}", method, method.reach());
+        let out = method.apply(&img);
+        prop_assert!(out.is_ok(), "{:?}: {:?}", method, out.err());
+        let out = out.unwrap();
+        let bad = out.color.iter().flatten().filter(|v| !v.is_finite()).count();
+        prop_assert_eq!(bad, 0, "{:?} gave {} non-finite samples", method, bad);
+        prop_assert_eq!(&out.alpha, &img.alpha);
+    }
+}

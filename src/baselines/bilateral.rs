@@ -6,6 +6,17 @@
 use super::{deinterleave, padded, reflect101};
 use rayon::prelude::*;
 
+/// The radius of the disc: `diameter / 2`, or `round(1.5 σ_space)` when the diameter is 0
+/// or negative; at least 1.
+pub fn radius(diameter: i32, sigma_space: f64) -> usize {
+    if diameter <= 0 {
+        (sigma_space * 1.5).round() as usize
+    } else {
+        (diameter / 2) as usize
+    }
+    .max(1)
+}
+
 /// Filters all colour planes jointly.
 pub fn bilateral(
     planes: &[Vec<f32>],
@@ -15,21 +26,19 @@ pub fn bilateral(
     sigma_color: f64,
     sigma_space: f64,
 ) -> Vec<Vec<f32>> {
-    let radius = if diameter <= 0 {
-        (sigma_space * 1.5).round() as isize
-    } else {
-        (diameter / 2) as isize
-    }
-    .max(1);
+    let radius = radius(diameter, sigma_space) as isize;
     let offsets: Vec<(isize, isize, f64)> = (-radius..=radius)
         .flat_map(|dy| (-radius..=radius).map(move |dx| (dy, dx)))
         .filter(|&(dy, dx)| ((dy * dy + dx * dx) as f64).sqrt() <= radius as f64)
         .map(|(dy, dx)| {
-            (
-                dy,
-                dx,
-                -((dy * dy + dx * dx) as f64) / (2.0 * sigma_space * sigma_space),
-            )
+            let r2 = (dy * dy + dx * dx) as f64;
+            // the centre's log weight is 0 even when 2σ² underflows to 0 (0/0 would be NaN)
+            let ls = if r2 == 0.0 {
+                0.0
+            } else {
+                -r2 / (2.0 * sigma_space * sigma_space)
+            };
+            (dy, dx, ls)
         })
         .collect();
     let pad = radius as usize;
@@ -54,7 +63,9 @@ pub fn bilateral(
                     .iter()
                     .map(|p| f64::from((p[j] - p[ci]).abs()))
                     .sum();
-                let w = (ls + gc * diff * diff).exp();
+                // an equal colour costs nothing, even when gc is −∞ (tiny σ_colour)
+                let lc = if diff == 0.0 { 0.0 } else { gc * diff * diff };
+                let w = (ls + lc).exp();
                 wsum += w;
                 for (a, p) in acc.iter_mut().zip(&padded_planes) {
                     *a += w * f64::from(p[j]);

@@ -5,12 +5,25 @@
 use super::reflect101;
 use rayon::prelude::*;
 
+/// The radius of the kernel for this σ: half of OpenCV's size `round(6σ + 1) | 1`.
+pub fn radius(sigma: f64) -> usize {
+    (((sigma * 3.0 * 2.0 + 1.0).round() as usize) | 1) / 2
+}
+
 /// The normalised 1-D kernel OpenCV uses for an 8-bit image and this σ.
 pub fn kernel(sigma: f64) -> Vec<f64> {
-    let size = (((sigma * 3.0 * 2.0 + 1.0).round() as usize) | 1).max(1);
+    let size = 2 * radius(sigma) + 1;
     let c = (size / 2) as f64;
     let mut k: Vec<f64> = (0..size)
-        .map(|i| (-(i as f64 - c).powi(2) / (2.0 * sigma * sigma)).exp())
+        .map(|i| {
+            // the centre tap is 1 even when 2σ² underflows to 0 (0/0 would be NaN)
+            let d = i as f64 - c;
+            if d == 0.0 {
+                1.0
+            } else {
+                (-d.powi(2) / (2.0 * sigma * sigma)).exp()
+            }
+        })
         .collect();
     let s: f64 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= s);

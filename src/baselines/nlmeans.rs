@@ -57,7 +57,9 @@ pub fn nlmeans(
                     if x > 0 {
                         window += col[x + patch - 1] - col[x - 1];
                     }
-                    let w = (-window.max(0.0) * norm).exp();
+                    // identical patches weigh 1, even when norm is ∞ (tiny h)
+                    let d = window.max(0.0);
+                    let w = if d == 0.0 { 1.0 } else { (-d * norm).exp() };
                     if w < WEIGHT_THRESHOLD {
                         continue;
                     }
