@@ -51,30 +51,64 @@ const CORRELATION_GAIN: (f32, f32, f32) = (1.2, 10.0, 6.0);
 /// The first pass uses a fixed window of this side; only the second grows.
 const FIRST_PASS_WINDOW: usize = 7;
 
-/// The power of two nearest below the mean of all samples (1 for a black image).
+/// The exposure: the power of two nearest below the median of the positive samples of all
+/// colour planes (1 if there are none), that is 2^e for the f32 exponent e of the median.
 ///
-/// The sum is taken in f64 over each row, then over the rows in order, so it does not
-/// depend on the thread count; scaling every sample by 2^k scales every partial sum
-/// exactly.
+/// It needs only the median's exponent, so it is read off a histogram of the 256 possible
+/// exponent fields: O(n), exact, independent of the thread count (integer counts), and
+/// scaling every sample by 2^k shifts every sample's exponent, and so the result, by k. A
+/// rank statistic, it cannot be moved by the magnitude of a few samples: changing a handful
+/// of samples shifts the median's rank by a handful, which changes the exponent only if the
+/// median lies within that many ranks of a power of two. (The mean it replaces was moved
+/// to any power of two by a single sample.) Clamped to 2^±120.
 fn exposure_scale(planes: &[Padded]) -> f32 {
-    let n: usize = planes.iter().map(|p| p.width * p.height).sum();
-    let partial: Vec<f64> = planes
+    let hist = planes
         .iter()
-        .flat_map(|p| {
-            p.rows()
-                .into_par_iter()
-                .map(|r| r.iter().map(|&v| f64::from(v)).sum::<f64>())
-                .collect::<Vec<f64>>()
-        })
-        .collect();
-    let sum: f64 = partial.iter().sum();
-    let mean = sum / n.max(1) as f64;
-    if mean.is_nan() || mean <= 0.0 || !mean.is_finite() {
+        .flat_map(|p| p.rows())
+        .collect::<Vec<&[f32]>>()
+        .into_par_iter()
+        .fold(
+            || [0u64; 256],
+            |mut h, row| {
+                for &v in row {
+                    if v > 0.0 {
+                        h[(v.to_bits() >> 23) as usize & 0xff] += 1;
+                    }
+                }
+                h
+            },
+        )
+        .reduce(
+            || [0u64; 256],
+            |mut a, b| {
+                a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
+                a
+            },
+        );
+    let n: u64 = hist.iter().sum();
+    if n == 0 {
         return 1.0;
     }
-    let e = mean.log2().floor().clamp(-120.0, 120.0) as i32;
+    // the bucket of the lower median, rank (n − 1) / 2 from 0
+    let rank = (n - 1) / 2;
+    let mut seen = 0;
+    let mut bucket = 0;
+    for (b, &count) in hist.iter().enumerate() {
+        seen += count;
+        if seen > rank {
+            bucket = b;
+            break;
+        }
+    }
+    // biased exponent b is 2^(b − 127); subnormals (b = 0) lie below 2^−126
+    let e = (bucket as i32 - 127).clamp(-120, 120);
     2f32.powi(e)
 }
+
+/// Values are divided by the exposure and then held at most at this, 2^110, so that the
+/// sums of squares, of a 255×255 window and of the noise estimate stay finite f32 (a
+/// sample 10^33 times the image's median level is treated as that bright).
+const VALUE_MAX: f32 = 1.298_074_2e33;
 
 /// A plane with a border of `pad` pixels on every side, and [`MAX_LANES`] more columns on
 /// the right so that a group of lanes may run past the last column.
@@ -725,8 +759,19 @@ fn noise_correlation(z: &[Vec<f32>], width: usize, height: usize) -> f32 {
     if one.is_nan() || one <= 0.0 {
         return 1.0;
     }
-    ((two / one) as f32).clamp(1.0, 4.0)
+    // Rounded to a step of 1/128, so that a few changed samples change nothing unless the
+    // ratio lies very near a rounding boundary. A changed sample touches the energies of at
+    // most a few grid points (and moves the flattest half's edge by as many): measured on
+    // the fixtures (about 50,000 pixels), one bright sample of any magnitude moved the
+    // unrounded ratio by 0 in every trial, five of them by up to 3.6e-3 (an effect that
+    // shrinks with the frame's area). The step is a compromise: the blob test and the noise
+    // gain are steep in the ratio (1/64 costs cornell_gaussian 16 spp PNG 0.28 dB).
+    let ratio = ((two / one) as f32).clamp(1.0, 4.0);
+    (ratio * CORRELATION_STEPS).round() / CORRELATION_STEPS
 }
+
+/// [`noise_correlation`] is a multiple of 1/this.
+const CORRELATION_STEPS: f32 = 128.0;
 
 /// Local noise level in z units: the RMS over a 7×7 window of the smallest of the four
 /// directional second differences (horizontal, vertical, both diagonals), borders
@@ -788,7 +833,7 @@ fn inverse_noise_sigma(
         3,
         &mut tmp,
         inv.chunks_exact_mut(width).collect(),
-        |v| 1.0 / (sigma_i * (v.sqrt() + NOISE_FLOOR)),
+        |v| (1.0 / (sigma_i * (v.sqrt() + NOISE_FLOOR))).min(f32::MAX),
     );
     inv
 }
@@ -1225,7 +1270,9 @@ fn pass_n<const N: usize, F: Fn(f32) -> f32 + Sync>(
         stride,
         r0: window / 2,
         n_eff: p.min_clean as f32,
-        inv_t: 1.0 / p.threshold as f32,
+        // T = 0 (never trust the centre) as the largest finite factor, not ∞, so that a
+        // zero distance gives weight 1 rather than 0 · ∞
+        inv_t: (1.0 / p.threshold).min(f64::from(f32::MAX)) as f32,
     };
     // One entry per row: that row of every output plane and of the noisy mask.
     let mut planes_rows: Vec<std::vec::IntoIter<&mut [f32]>> =
@@ -1246,28 +1293,49 @@ fn pass_n<const N: usize, F: Fn(f32) -> f32 + Sync>(
         });
 }
 
-/// `v^κ` (ln v for κ = 0), with the paper's clamping, for aggregation as a power mean.
+/// |κ| below this is taken as the geometric mean (κ → 0): in f32, `u^(1/κ)` multiplies the
+/// relative rounding error of `u = v^κ` by 1/κ, which is past 1% below 1e-5.
+const KAPPA_ZERO: f64 = 1e-3;
+
+/// `v^κ` (ln v for κ = 0), with the paper's clamping, for aggregation as a power mean;
+/// held within [0, VALUE_MAX] so that the window sums stay finite.
 fn to_power(v: f32, kappa: f64) -> f32 {
     if kappa == 1.0 {
         v
-    } else if kappa.abs() < 1e-9 {
+    } else if kappa.abs() < KAPPA_ZERO {
         v.max(1e-6).ln()
     } else if kappa < 0.0 {
-        v.max(1e-6).powf(kappa as f32)
+        v.max(1e-6).powf(kappa as f32).min(VALUE_MAX)
     } else {
-        v.max(0.0).powf(kappa as f32)
+        v.max(0.0).powf(kappa as f32).min(VALUE_MAX)
     }
 }
 
-/// Inverse of [`to_power`].
+/// Inverse of [`to_power`], held within [0, VALUE_MAX] (the range of the values the mean
+/// is taken of: a κ < 0 mean of values so large that their powers all underflowed to 0
+/// is ∞ before the hold).
 fn from_power(v: f32, kappa: f64) -> f32 {
     if kappa == 1.0 {
         v
-    } else if kappa.abs() < 1e-9 {
-        v.exp()
+    } else if kappa.abs() < KAPPA_ZERO {
+        v.exp().min(VALUE_MAX)
     } else {
-        v.max(0.0).powf((1.0 / kappa) as f32)
+        v.max(0.0).powf((1.0 / kappa) as f32).min(VALUE_MAX)
     }
+}
+
+/// How far the change of one input sample can travel in the default mode, in pixels
+/// (Chebyshev distance), as long as the image-wide statistics (the exposure and the noise
+/// correlation, both made robust to a few samples) do not change: the firefly stage moves
+/// pixels up to 3 away (a blob centre 2 away moves its 3×3 core); the noise level reads
+/// second differences (1) averaged over 7×7 (3) of those, so up to 7; the first guide is a
+/// 3×3 mean (4); the first pass (window 7) reads guide and values 3 away and its centre's
+/// noise level, so its result moves up to max(7, 4 + 3) = 7; the second pass reads that
+/// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window).
+pub fn influence_radius(p: &Params) -> usize {
+    let noise = 3 + 1 + 3;
+    let first = (noise).max(4 + FIRST_PASS_WINDOW.min(p.max_window) / 2);
+    noise.max(first + p.max_window / 2)
 }
 
 /// Runs the default mode with `p` on every colour channel of `input` (alpha untouched).
@@ -1289,18 +1357,21 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
     let mut lin: Vec<Padded> = input
         .color
         .iter()
-        .map(|plane| match input.transfer {
-            Transfer::Srgb255 => Padded::map(plane, w, h, pad, |v| {
-                crate::color::srgb_to_linear(v / 255.0)
-            }),
-            Transfer::Linear => {
-                let mut out = Padded::map(plane, w, h, pad, |v| v);
-                if !is_clean(plane) {
-                    let mut clean = vec![0f32; n];
-                    counts += sanitize(plane, w, h, 3, &mut clean);
-                    out = Padded::map(&clean, w, h, pad, |v| v);
-                }
-                out
+        .map(|plane| {
+            // NaN, ±Inf and negative samples (which a decoded PNG cannot hold) cleaned
+            let mut clean = Vec::new();
+            let plane = if is_clean(plane) {
+                plane
+            } else {
+                clean.resize(n, 0f32);
+                counts += sanitize(plane, w, h, 3, &mut clean);
+                &clean
+            };
+            match input.transfer {
+                Transfer::Srgb255 => Padded::map(plane, w, h, pad, |v| {
+                    crate::color::srgb_to_linear(v / 255.0)
+                }),
+                Transfer::Linear => Padded::map(plane, w, h, pad, |v| v),
             }
         })
         .collect();
@@ -1316,7 +1387,7 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
             .zip(zp.par_chunks_exact_mut(w))
             .for_each(|(v, z)| {
                 for (v, z) in v.iter_mut().zip(z) {
-                    *v /= s;
+                    *v = (*v / s).min(VALUE_MAX);
                     *z = v.sqrt();
                 }
             });
@@ -1390,7 +1461,9 @@ pub fn denoise(input: &Image, p: &Params) -> Result<Denoised> {
             .collect(),
         Some(&mut noisy_mask),
         |v| {
+            // a weighted mean of samples ≤ f32::MAX: only rounding can take it past that
             let v = from_power(v, kappa) * s;
+            let v = if v > f32::MAX { f32::MAX } else { v };
             if srgb {
                 255.0 * crate::color::linear_to_srgb(v)
             } else {

@@ -137,28 +137,28 @@ pub struct AwamArgs {
     /// Parameter preset.
     #[arg(long, value_enum, default_value = "default")]
     pub preset: PresetArg,
-    /// m: window side, odd, at least 3 (paper: detection window; default: the window before growth).
+    /// m: window side, odd, 3 to 255 (paper: detection window; default: the window before growth).
     #[arg(long, value_name = "M")]
     pub window: Option<usize>,
-    /// T: noise threshold (paper: noisy when more than T local sigma from the local mean; default: the centre's membership is exp(-distance/(T sigma_I))).
+    /// T ≥ 0: noise threshold (paper: noisy when more than T local sigma from the local mean; default: the centre's membership is exp(-distance/(T sigma_I)), 0 never trusts the centre).
     #[arg(long, value_name = "T", allow_hyphen_values = true)]
     pub threshold: Option<f64>,
-    /// K: firefly threshold (paper: above the median by K local sigma; default: isolated by K robust spreads, leave-one-out).
+    /// K ≥ 0: firefly threshold (paper: above the median by K local sigma; default: isolated by K robust spreads, leave-one-out).
     #[arg(long, value_name = "K", allow_hyphen_values = true)]
     pub firefly_k: Option<f64>,
     /// n: grow the window until it holds n clean pixels (default: an effective count of n).
     #[arg(long, value_name = "N")]
     pub min_clean: Option<usize>,
-    /// m_max: largest window side, odd, at least --window.
+    /// m_max: largest window side, odd, from --window to 255.
     #[arg(long, value_name = "M")]
     pub max_window: Option<usize>,
-    /// beta > 1: spatial weight beta^(-distance).
+    /// beta > 1 (finite): spatial weight beta^(-distance).
     #[arg(long, value_name = "B", allow_hyphen_values = true)]
     pub beta: Option<f64>,
-    /// sigma_I > 0: photometric weight exp(-|difference|/sigma_I) (paper: 0-255 scale for PNG, linear for EXR; default: a multiple of the local noise level).
+    /// sigma_I ≥ 1e-6 (finite): photometric weight exp(-|difference|/sigma_I) (paper: 0-255 scale for PNG, linear for EXR; default: a multiple of the local noise level).
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub sigma_i: Option<f64>,
-    /// kappa: power-mean exponent; 1 arithmetic, 0 geometric, 2 quadratic (default: on linear values).
+    /// kappa: power-mean exponent, any finite number; 1 arithmetic, 0 geometric, 2 quadratic (default: on linear values).
     #[arg(long, value_name = "K", allow_hyphen_values = true)]
     pub kappa: Option<f64>,
 }
@@ -181,28 +181,28 @@ pub enum MethodArg {
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "Baseline parameters")]
 pub struct BaselineArgs {
-    /// median: window radius, the window is (2r+1)² [default: 1].
+    /// median: window radius, 1 to 50; the window is (2r+1)² [default: 1].
     #[arg(long, value_name = "R")]
     pub radius: Option<usize>,
-    /// gaussian: standard deviation in pixels [default: 1].
+    /// gaussian: standard deviation in pixels, greater than 0 and at most 40 [default: 1].
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub sigma: Option<f64>,
-    /// bilateral: neighbourhood diameter; 0 derives it from --sigma-space [default: 9].
+    /// bilateral: neighbourhood diameter, 0 to 101; 0 derives it from --sigma-space (3 sigma) [default: 9].
     #[arg(long, value_name = "D", allow_hyphen_values = true)]
     pub diameter: Option<i32>,
-    /// bilateral: colour sigma, 0-255 scale [default: 40].
+    /// bilateral: colour sigma, 0-255 scale, greater than 0 [default: 40].
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub sigma_color: Option<f64>,
-    /// bilateral: space sigma in pixels [default: 4].
+    /// bilateral: space sigma in pixels, greater than 0 (at most 33 with --diameter 0) [default: 4].
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub sigma_space: Option<f64>,
-    /// nlmeans: filter strength h, 0-255 scale [default: 10].
+    /// nlmeans: filter strength h, 0-255 scale, greater than 0 [default: 10].
     #[arg(long, value_name = "H", allow_hyphen_values = true)]
     pub h: Option<f64>,
-    /// nlmeans: patch side, odd [default: 7].
+    /// nlmeans: patch side, odd, 1 to 51 [default: 7].
     #[arg(long, value_name = "N")]
     pub patch: Option<usize>,
-    /// nlmeans: search window side, odd [default: 21].
+    /// nlmeans: search window side, odd, 1 to 51 [default: 21].
     #[arg(long, value_name = "N")]
     pub search: Option<usize>,
 }

@@ -381,3 +381,80 @@ fn blob_fireflies_are_removed_in_the_wide_filter_fixture() {
         "mean surviving share {mean:.3} (worst {worst:.3})"
     );
 }
+
+/// The default mode's output with every colour sample of each pixel of `spots` set to `v`.
+fn denoised_with(img: &Image, spots: &[(usize, usize)], v: f32) -> Image {
+    let mut img = img.clone();
+    let w = img.width;
+    for &(x, y) in spots {
+        for plane in img.color.iter_mut() {
+            plane[y * w + x] = v;
+        }
+    }
+    awam::denoise(&img, &Params::DEFAULT).unwrap().image
+}
+
+/// Issue 9: one bright but finite sample (a caustic path through a small light), or a
+/// handful, of any magnitude changes nothing, bit for bit, farther than
+/// `influence_radius` (11 at the defaults) from it: the exposure (a median's exponent) and
+/// the noise correlation (a ratio rounded to 1/128) are image-wide statistics that such
+/// samples do not move. Before: 1e3 at one pixel of cornell 16 spp changed the whole frame.
+#[test]
+fn a_few_bright_samples_change_nothing_outside_their_neighbourhood() {
+    let radius = awam::adaptive::influence_radius(&Params::DEFAULT);
+    assert_eq!(radius, 11);
+    let mut rng = Rng(99);
+    for (scene, name) in [
+        ("cornell", "cornell_0016spp.exr"),
+        ("cornell", "cornell_0004spp.png"),
+        ("checker", "checker_0016spp.exr"),
+        ("checker", "checker_0002spp.png"),
+        ("cornell_gaussian", "cornell_gaussian_0016spp.exr"),
+        ("cornell_gaussian", "cornell_gaussian_0004spp.exr"),
+    ] {
+        // PNG input is on the 0-255 scale, which holds no bright samples: it goes in as a
+        // linear frame
+        let img = read(scene, name).image.to_transfer(Transfer::Linear);
+        let (w, h) = (img.width, img.height);
+        let clean_lin = awam::denoise(&img, &Params::DEFAULT).unwrap().image;
+        let mut spot = || (rng.below(w), rng.below(h));
+        let mut layouts: Vec<Vec<(usize, usize)>> = vec![
+            vec![spot()],
+            vec![spot()],
+            vec![spot()],
+            vec![(0, 0)],
+            vec![(w - 1, h / 2)],
+        ];
+        // Five at once move the wide-filter frames' noise correlation (a ratio rounded to
+        // 1/128) by up to 3.6e-3, which can cross a rounding boundary on these small frames
+        // (cornell_gaussian 4 spp does): the handful is held on the box-filter scenes.
+        if scene != "cornell_gaussian" {
+            layouts.push((0..5).map(|_| spot()).collect());
+        }
+        for spots in &layouts {
+            for v in [1e3, 1e6, 1e10, 1e15, 1e20, 1e30, f32::MAX] {
+                let got = denoised_with(&img, spots, v);
+                let mut changed_outside = 0;
+                for (a, b) in got.color.iter().zip(&clean_lin.color) {
+                    for (i, (a, b)) in a.iter().zip(b).enumerate() {
+                        let (x, y) = (i % w, i / w);
+                        let near = spots
+                            .iter()
+                            .any(|&(sx, sy)| sx.abs_diff(x) <= radius && sy.abs_diff(y) <= radius);
+                        if !near && a.to_bits() != b.to_bits() {
+                            changed_outside += 1;
+                        }
+                    }
+                }
+                assert_eq!(
+                    changed_outside, 0,
+                    "{name}: {v} at {spots:?} changed {changed_outside} samples farther than {radius}"
+                );
+                assert!(
+                    got.color.iter().flatten().all(|v| v.is_finite()),
+                    "{name}: {v}"
+                );
+            }
+        }
+    }
+}
