@@ -308,3 +308,98 @@ proptest! {
         prop_assert_eq!(&out.alpha, &img.alpha);
     }
 }
+
+/// The cases issue 9 names, each refused or finite, on a noisy 24×24 frame and on one whose
+/// every sample is f32::MAX.
+#[test]
+fn the_cases_of_issue_9_are_refused_or_finite() {
+    use awam::Method;
+    let noisy: Vec<Vec<f32>> = (0..3)
+        .map(|c| {
+            (0..24 * 24)
+                .map(|i| ((i * 7919 + c * 104_729) % 1000) as f32 / 400.0)
+                .collect()
+        })
+        .collect();
+    let frames = [
+        Image::new(24, 24, noisy, None, Transfer::Linear).unwrap(),
+        Image::new(24, 24, vec![vec![f32::MAX; 576]; 3], None, Transfer::Linear).unwrap(),
+    ];
+    let refused = [
+        Method::Gaussian { sigma: 1e6 },
+        Method::Gaussian { sigma: 1e308 },
+        Method::Bilateral {
+            diameter: 0,
+            sigma_color: 40.0,
+            sigma_space: 300.0,
+        },
+        Method::Bilateral {
+            diameter: 0,
+            sigma_color: 40.0,
+            sigma_space: 1e308,
+        },
+        Method::Awam(Params {
+            sigma_i: 1e-300,
+            ..Params::DEFAULT
+        }),
+        Method::Awam(Params {
+            sigma_i: 1e-300,
+            ..Params::PAPER
+        }),
+    ];
+    for m in refused {
+        assert!(m.validate().unwrap_err().is_usage(), "{m:?}");
+    }
+    let mut finite = vec![
+        Method::Gaussian { sigma: 1e-300 },
+        Method::Gaussian { sigma: 40.0 },
+        Method::Bilateral {
+            diameter: 9,
+            sigma_color: 1e-300,
+            sigma_space: 4.0,
+        },
+        Method::Bilateral {
+            diameter: 9,
+            sigma_color: 40.0,
+            sigma_space: 1e-300,
+        },
+        Method::Bilateral {
+            diameter: 9,
+            sigma_color: 40.0,
+            sigma_space: 1e308,
+        },
+        Method::NlMeans {
+            h: 1e-300,
+            patch: 7,
+            search: 21,
+        },
+    ];
+    for base in [Params::DEFAULT, Params::PAPER] {
+        for (t, s, k) in [
+            (0.0, base.sigma_i, 1.0),
+            (base.threshold, 1e-6, 1.0),
+            (base.threshold, base.sigma_i, 20.0),
+            (base.threshold, base.sigma_i, 100.0),
+            (base.threshold, base.sigma_i, -100.0),
+        ] {
+            finite.push(Method::Awam(Params {
+                threshold: t,
+                sigma_i: s,
+                kappa: k,
+                ..base
+            }));
+        }
+    }
+    for img in &frames {
+        for m in &finite {
+            let out = m.apply(img).unwrap();
+            let bad = out
+                .color
+                .iter()
+                .flatten()
+                .filter(|v| !v.is_finite())
+                .count();
+            assert_eq!(bad, 0, "{m:?}");
+        }
+    }
+}
