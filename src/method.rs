@@ -5,7 +5,7 @@ use crate::baselines::{bilateral, gaussian, median, nlmeans};
 use crate::color::{linear_to_srgb, srgb_to_linear};
 use crate::error::{Error, Result};
 use crate::image::{Image, Transfer};
-use crate::params::Params;
+use crate::params::{show, Params};
 
 /// One method with its parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -139,8 +139,9 @@ impl Method {
                 pos("sigma", sigma)?;
                 if sigma > MAX_SIGMA {
                     return bad(format!(
-                        "--sigma must be at most {MAX_SIGMA} (got {sigma}): the kernel would \
-                         be wider than {} pixels",
+                        "--sigma must be at most {MAX_SIGMA} (got {}): the kernel would be \
+                         wider than {} pixels",
+                        show(sigma),
                         2 * MAX_REACH + 1
                     ));
                 }
@@ -161,7 +162,8 @@ impl Method {
                 if diameter == 0 && sigma_space > MAX_SIGMA_SPACE {
                     return bad(format!(
                         "--sigma-space must be at most {MAX_SIGMA_SPACE} with --diameter 0 \
-                         (got {sigma_space}): the derived diameter 3 sigma would pass 101"
+                         (got {}): the derived diameter 3 sigma would pass 101",
+                        show(sigma_space)
                     ));
                 }
                 Ok(())

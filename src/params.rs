@@ -9,6 +9,16 @@ use crate::error::{Error, Result};
 /// pointless on any real frame and would only make a typo look like a hang.
 pub const MAX_WINDOW: usize = 255;
 
+/// A parameter value for a message: plain for everyday magnitudes, in scientific notation
+/// for the others (`1e308`, not 309 digits).
+pub(crate) fn show(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e9).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// Smallest σ_I accepted (both modes).
 pub const MIN_SIGMA_I: f64 = 1e-6;
 
@@ -152,9 +162,10 @@ impl Params {
         }
         if self.sigma_i < MIN_SIGMA_I {
             return bad(format!(
-                "--sigma-i must be at least {MIN_SIGMA_I} (got {}): below it the photometric \
-                 weights of every neighbour underflow to 0",
-                self.sigma_i
+                "--sigma-i must be at least {} (got {}): below it the photometric weights \
+                 of every neighbour underflow to 0",
+                show(MIN_SIGMA_I),
+                show(self.sigma_i)
             ));
         }
         // In the default mode min_clean is an effective count: a target the largest
@@ -203,6 +214,8 @@ mod tests {
         .is_err());
         assert!(with(|p| p.beta = 1.0).is_err());
         assert!(with(|p| p.sigma_i = 0.0).is_err());
+        assert!(with(|p| p.sigma_i = 9e-7).is_err());
+        assert!(with(|p| p.sigma_i = 1e-6).is_ok());
         assert!(with(|p| p.sigma_i = f64::NAN).is_err());
         assert!(with(|p| p.kappa = f64::INFINITY).is_err());
         assert!(with(|p| p.threshold = -1.0).is_err());
@@ -217,5 +230,10 @@ mod tests {
         assert!(e.contains("--window"), "{e}");
         let e = with(|p| p.beta = 0.5).unwrap_err().to_string();
         assert!(e.contains("--beta"), "{e}");
+        let e = with(|p| p.sigma_i = 1e-300).unwrap_err().to_string();
+        assert!(
+            e.contains("--sigma-i must be at least 1e-6 (got 1e-300)"),
+            "{e}"
+        );
     }
 }
