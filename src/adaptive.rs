@@ -3,10 +3,14 @@
 //! The paper's structure is kept: statistical detection, firefly replacement by a robust
 //! local statistic, spatial × photometric weights, window growth, weighted power-mean
 //! aggregation. What changes:
-//! - **Exposure invariance.** Values are divided by a power of two taken from the image's
-//!   mean (exact in floating point), so scaling the input by 2^k gives bit-for-bit the same
-//!   work and an output scaled by 2^k. Detection and weights use the range-compressed
+//! - **Exposure invariance.** Values are divided by a power of two taken from the median of
+//!   the image's positive samples (exact in floating point), so scaling the input by 2^k
+//!   gives bit-for-bit the same work and an output scaled by 2^k, and a few bright samples
+//!   of any magnitude do not move it. Detection and weights use the range-compressed
 //!   `z = √(x/s)`; aggregation is on linear values.
+//! - **Locality.** The image-wide statistics (the exposure, the noise correlation) are
+//!   robust to a few samples, so a changed sample changes the output at most
+//!   [`influence_radius`] pixels away (11 at the defaults).
 //! - **Fireflies** are judged leave-one-out: the centre against the median and MAD of its
 //!   eight neighbours (in z, on luminance), so a firefly cannot inflate its own spread; the
 //!   membership is graded and the replacement is the neighbours' per-channel median.
@@ -31,7 +35,7 @@ use crate::params::Params;
 use crate::sanitize::{is_clean, sanitize, Counts};
 use rayon::prelude::*;
 
-/// Floor of the local noise level in z units (z is about 1 at the image's mean).
+/// Floor of the local noise level in z units (z is about 1 at the image's median level).
 const NOISE_FLOOR: f32 = 1e-4;
 /// The firefly test's spread is at least this fraction of the centre's z value.
 const FIREFLY_RELATIVE_SPREAD: f32 = 0.15;
