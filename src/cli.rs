@@ -167,8 +167,9 @@ pub struct DenoiseArgs {
     /// is refused before it is decoded; frames in a batch run side by side only while they fit.
     #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
     pub max_memory: Option<u64>,
-    /// Worker threads; 0 uses every core. The output is the same for every value.
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    /// Worker threads, at most 1024; 0 uses every core. The output is the same for every
+    /// value.
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = parse_threads, allow_hyphen_values = true)]
     pub threads: usize,
     /// Print only errors: no summary lines, no progress.
     #[arg(short, long)]
@@ -302,8 +303,8 @@ pub struct EvalArgs {
     /// is refused before it is decoded; frames in a batch run side by side only while they fit.
     #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
     pub max_memory: Option<u64>,
-    /// Worker threads; 0 uses every core.
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    /// Worker threads, at most 1024; 0 uses every core.
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = parse_threads, allow_hyphen_values = true)]
     pub threads: usize,
 }
 
@@ -535,6 +536,19 @@ pub fn parse_bytes(text: &str) -> Result<u64, String> {
         return Err(format!("'{text}' is not a usable memory size"));
     }
     Ok(bytes as u64)
+}
+
+/// The most worker threads `--threads` may ask for.
+pub const MAX_THREADS: usize = 1024;
+
+/// Parses `--threads`: 0 (every core) to [`MAX_THREADS`].
+pub fn parse_threads(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n) if n <= MAX_THREADS => Ok(n),
+        _ => Err(format!(
+            "'{text}' is not a thread count from 0 (every core) to {MAX_THREADS}"
+        )),
+    }
 }
 
 /// The memory limit of a command: the flag's value, or what is available.

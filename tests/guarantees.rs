@@ -307,3 +307,24 @@ fn a_frame_that_would_need_more_memory_than_allowed_is_refused_before_decoding()
         assert!(err.contains("--max-memory"), "{bad}: {err}");
     }
 }
+
+#[test]
+fn thread_counts_are_bounded() {
+    let d = tmp();
+    let out = d.path().join("o.exr");
+    for bad in ["1000000", "18446744073709551616", "-1", "many"] {
+        let err = expect_code(
+            &awam(&[
+                &"denoise",
+                &fixture("cornell", EXR16),
+                &"-o",
+                &out,
+                &"--threads",
+                &bad,
+            ]),
+            2,
+        );
+        assert!(err.contains("--threads"), "{bad}: {err}");
+    }
+    assert!(!out.exists());
+}
