@@ -203,7 +203,7 @@ pub struct AwamArgs {
     /// sigma_I ≥ 1e-6 (finite): photometric weight exp(-|difference|/sigma_I) (paper: 0-255 scale for PNG, linear for EXR; default: a multiple of the local noise level).
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub sigma_i: Option<f64>,
-    /// kappa: power-mean exponent, any finite number; 1 arithmetic, 0 geometric, 2 quadratic (default: on linear values).
+    /// kappa: power-mean exponent; 1 arithmetic, 0 geometric, 2 quadratic (paper: any finite number; default: -4 to 4, on linear values).
     #[arg(long, value_name = "K", allow_hyphen_values = true)]
     pub kappa: Option<f64>,
 }

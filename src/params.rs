@@ -168,6 +168,15 @@ impl Params {
                 show(self.sigma_i)
             ));
         }
+        if self.mode == Mode::Adaptive && self.kappa.abs() > MAX_ADAPTIVE_KAPPA {
+            return bad(format!(
+                "--kappa must be from -{m} to {m} in the default preset (got {}): its power \
+                 means are taken in single precision, where v^kappa of a frame's range of \
+                 values overflows beyond that",
+                show(self.kappa),
+                m = MAX_ADAPTIVE_KAPPA
+            ));
+        }
         // In the default mode min_clean is an effective count: a target the largest
         // window cannot reach just means "always grow to max_window".
         if self.mode == Mode::Paper && self.min_clean > self.max_window * self.max_window {
@@ -179,6 +188,10 @@ impl Params {
         Ok(())
     }
 }
+
+/// The largest `|κ|` of the default mode: v^κ stays within single precision for values
+/// from 2^-30 to 2^30 times the frame's median level.
+pub const MAX_ADAPTIVE_KAPPA: f64 = 4.0;
 
 impl Default for Params {
     fn default() -> Self {
@@ -222,6 +235,15 @@ mod tests {
         assert!(with(|p| p.min_clean = 82).is_err());
         assert!(with(|p| p.min_clean = 81).is_ok());
         assert!(with(|p| p.kappa = -2.0).is_ok());
+        // the paper preset takes any finite kappa; the default one at most 4 either way
+        assert!(with(|p| p.kappa = -50.0).is_ok());
+        let adaptive = |k: f64| {
+            let mut p = Params::DEFAULT;
+            p.kappa = k;
+            p.validate()
+        };
+        assert!(adaptive(4.0).is_ok() && adaptive(-4.0).is_ok() && adaptive(0.0).is_ok());
+        assert!(adaptive(4.5).is_err() && adaptive(-50.0).is_err());
     }
 
     #[test]

@@ -374,13 +374,26 @@ fn the_cases_of_issue_9_are_refused_or_finite() {
             search: 21,
         },
     ];
+    // the default preset's power means are single precision: |kappa| at most 4 there
+    for k in [20.0, 100.0, -100.0, 4.5] {
+        let m = Method::Awam(Params {
+            kappa: k,
+            ..Params::DEFAULT
+        });
+        assert!(m.validate().unwrap_err().is_usage(), "{m:?}");
+    }
     for base in [Params::DEFAULT, Params::PAPER] {
+        let far = if base.mode == awam::Mode::Paper {
+            100.0
+        } else {
+            4.0
+        };
         for (t, s, k) in [
             (0.0, base.sigma_i, 1.0),
             (base.threshold, 1e-6, 1.0),
-            (base.threshold, base.sigma_i, 20.0),
-            (base.threshold, base.sigma_i, 100.0),
-            (base.threshold, base.sigma_i, -100.0),
+            (base.threshold, base.sigma_i, far / 5.0),
+            (base.threshold, base.sigma_i, far),
+            (base.threshold, base.sigma_i, -far),
         ] {
             finite.push(Method::Awam(Params {
                 threshold: t,
