@@ -167,41 +167,66 @@ impl FramePattern {
 }
 
 /// Shell-style wildcard match of a whole file name: `*`, `?`, `[abc]`, `[a-z]`, `[!a]`.
+///
+/// Greedy with one backtrack point (the last `*`), so the time is at most the product of
+/// the two lengths, however many stars the pattern holds.
 pub fn wildcard(pattern: &str, name: &str) -> bool {
-    fn go(p: &[char], n: &[char]) -> bool {
-        match p.first() {
-            None => n.is_empty(),
-            Some('*') => (0..=n.len()).any(|i| go(&p[1..], &n[i..])),
-            Some('?') => !n.is_empty() && go(&p[1..], &n[1..]),
-            Some('[') => {
-                let Some(close) = p.iter().skip(1).position(|&c| c == ']').map(|i| i + 1) else {
-                    return n.first() == Some(&'[') && go(&p[1..], &n[1..]);
-                };
-                let Some(&c) = n.first() else { return false };
-                let set = &p[1..close];
-                let (neg, set) = match set.first() {
-                    Some('!') | Some('^') => (true, &set[1..]),
-                    _ => (false, set),
-                };
-                let mut hit = false;
-                let mut i = 0;
-                while i < set.len() {
-                    if i + 2 < set.len() && set[i + 1] == '-' {
-                        hit |= set[i] <= c && c <= set[i + 2];
-                        i += 3;
-                    } else {
-                        hit |= set[i] == c;
-                        i += 1;
-                    }
-                }
-                hit != neg && go(&p[close + 1..], &n[1..])
-            }
-            Some(&c) => n.first() == Some(&c) && go(&p[1..], &n[1..]),
-        }
-    }
     let p: Vec<char> = pattern.chars().collect();
     let n: Vec<char> = name.chars().collect();
-    go(&p, &n)
+    // The length of the class starting at p[i] (`[` to `]`), if it is one, and whether
+    // it holds c.
+    let class = |i: usize, c: char| -> Option<(usize, bool)> {
+        let close = p[i + 1..].iter().position(|&x| x == ']')? + i + 1;
+        let set = &p[i + 1..close];
+        let (neg, set) = match set.first() {
+            Some('!') | Some('^') => (true, &set[1..]),
+            _ => (false, set),
+        };
+        let mut hit = false;
+        let mut k = 0;
+        while k < set.len() {
+            if k + 2 < set.len() && set[k + 1] == '-' {
+                hit |= set[k] <= c && c <= set[k + 2];
+                k += 3;
+            } else {
+                hit |= set[k] == c;
+                k += 1;
+            }
+        }
+        Some((close + 1 - i, hit != neg))
+    };
+    // One step of p at pi against n[ni]: the pattern length consumed, if it matches.
+    let step = |pi: usize, c: char| -> Option<usize> {
+        match p[pi] {
+            '?' => Some(1),
+            '[' => match class(pi, c) {
+                Some((len, true)) => Some(len),
+                Some((_, false)) => None,
+                // an unclosed '[' is a literal
+                None => (c == '[').then_some(1),
+            },
+            x => (x == c).then_some(1),
+        }
+    };
+    let (mut pi, mut ni) = (0, 0);
+    let mut star: Option<(usize, usize)> = None;
+    while ni < n.len() {
+        if pi < p.len() && p[pi] == '*' {
+            star = Some((pi + 1, ni));
+            pi += 1;
+        } else if let Some(len) = (pi < p.len()).then(|| step(pi, n[ni])).flatten() {
+            pi += len;
+            ni += 1;
+        } else if let Some((sp, sn)) = star {
+            // let the last star take one more character
+            pi = sp;
+            ni = sn + 1;
+            star = Some((sp, sn + 1));
+        } else {
+            return false;
+        }
+    }
+    p[pi..].iter().all(|&c| c == '*')
 }
 
 fn is_image(path: &Path) -> bool {
@@ -509,6 +534,14 @@ mod tests {
         assert!(wildcard("f[0-2].png", "f1.png"));
         assert!(!wildcard("f[!0-2].png", "f1.png"));
         assert!(wildcard("*", ""));
+        assert!(wildcard("a*b*c", "aXXbYYc"));
+        assert!(!wildcard("a*b*c", "aXXbYY"));
+        assert!(wildcard("[ab]*.exr", "b1.exr"));
+        assert!(wildcard("f[.exr", "f[.exr"));
+        assert!(wildcard("*a*a*", "banana"));
+        // many stars against a long name that does not match: linear, not exponential
+        let name = "a".repeat(200);
+        assert!(!wildcard(&format!("{}b", "*a".repeat(40)), &name));
     }
 
     #[test]
