@@ -9,6 +9,19 @@ use crate::error::{Error, Result};
 /// pointless on any real frame and would only make a typo look like a hang.
 pub const MAX_WINDOW: usize = 255;
 
+/// A parameter value for a message: plain for everyday magnitudes, in scientific notation
+/// for the others (`1e308`, not 309 digits).
+pub(crate) fn show(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e9).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
+/// Smallest σ_I accepted (both modes).
+pub const MIN_SIGMA_I: f64 = 1e-6;
+
 /// Which algorithm the parameters drive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
@@ -93,6 +106,11 @@ impl Params {
         }
     }
 
+    /// How far from a pixel the model reads, in pixels: the largest window's radius.
+    pub fn reach(&self) -> usize {
+        self.max_window / 2
+    }
+
     /// Checks every range; the message names the CLI flag.
     pub fn validate(&self) -> Result<()> {
         let bad = |msg: String| Err(Error::InvalidParameter(msg));
@@ -142,10 +160,21 @@ impl Params {
         if self.beta <= 1.0 {
             return bad(format!("--beta must be greater than 1 (got {})", self.beta));
         }
-        if self.sigma_i <= 0.0 {
+        if self.sigma_i < MIN_SIGMA_I {
             return bad(format!(
-                "--sigma-i must be greater than 0 (got {})",
-                self.sigma_i
+                "--sigma-i must be at least {} (got {}): below it the photometric weights \
+                 of every neighbour underflow to 0",
+                show(MIN_SIGMA_I),
+                show(self.sigma_i)
+            ));
+        }
+        if self.mode == Mode::Adaptive && self.kappa.abs() > MAX_ADAPTIVE_KAPPA {
+            return bad(format!(
+                "--kappa must be from -{m} to {m} in the default preset (got {}): its power \
+                 means are taken in single precision, where v^kappa of a frame's range of \
+                 values overflows beyond that",
+                show(self.kappa),
+                m = MAX_ADAPTIVE_KAPPA
             ));
         }
         // In the default mode min_clean is an effective count: a target the largest
@@ -159,6 +188,10 @@ impl Params {
         Ok(())
     }
 }
+
+/// The largest `|κ|` of the default mode: v^κ stays within single precision for values
+/// from 2^-30 to 2^30 times the frame's median level.
+pub const MAX_ADAPTIVE_KAPPA: f64 = 4.0;
 
 impl Default for Params {
     fn default() -> Self {
@@ -194,12 +227,23 @@ mod tests {
         .is_err());
         assert!(with(|p| p.beta = 1.0).is_err());
         assert!(with(|p| p.sigma_i = 0.0).is_err());
+        assert!(with(|p| p.sigma_i = 9e-7).is_err());
+        assert!(with(|p| p.sigma_i = 1e-6).is_ok());
         assert!(with(|p| p.sigma_i = f64::NAN).is_err());
         assert!(with(|p| p.kappa = f64::INFINITY).is_err());
         assert!(with(|p| p.threshold = -1.0).is_err());
         assert!(with(|p| p.min_clean = 82).is_err());
         assert!(with(|p| p.min_clean = 81).is_ok());
         assert!(with(|p| p.kappa = -2.0).is_ok());
+        // the paper preset takes any finite kappa; the default one at most 4 either way
+        assert!(with(|p| p.kappa = -50.0).is_ok());
+        let adaptive = |k: f64| {
+            let mut p = Params::DEFAULT;
+            p.kappa = k;
+            p.validate()
+        };
+        assert!(adaptive(4.0).is_ok() && adaptive(-4.0).is_ok() && adaptive(0.0).is_ok());
+        assert!(adaptive(4.5).is_err() && adaptive(-50.0).is_err());
     }
 
     #[test]
@@ -208,5 +252,10 @@ mod tests {
         assert!(e.contains("--window"), "{e}");
         let e = with(|p| p.beta = 0.5).unwrap_err().to_string();
         assert!(e.contains("--beta"), "{e}");
+        let e = with(|p| p.sigma_i = 1e-300).unwrap_err().to_string();
+        assert!(
+            e.contains("--sigma-i must be at least 1e-6 (got 1e-300)"),
+            "{e}"
+        );
     }
 }
