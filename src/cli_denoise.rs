@@ -88,6 +88,12 @@ fn plan(args: &DenoiseArgs) -> anyhow::Result<Vec<Job>> {
         ));
     }
     let out_dir = args.out_dir.as_deref();
+    if let Some(d) = out_dir.filter(|d| d.exists() && !d.is_dir()) {
+        return Err(usage(format!(
+            "--out-dir {} is a file, not a folder",
+            d.display()
+        )));
+    }
     let create_dir =
         out_dir.is_some() || args.output.as_deref().is_some_and(|o| templated(o, many));
     // Every output is checked against every input, not only its own, and outputs against

@@ -107,6 +107,10 @@ fn folder_outputs_are_usage_errors() {
         let err = expect_code(&awam(&[&"denoise", &input, &"-o", &out]), 2);
         assert!(err.contains("folder"), "{out}: {err}");
     }
+    let file = d.path().join("plain");
+    fs::write(&file, b"").unwrap();
+    let err = expect_code(&awam(&[&"denoise", &input, &"--out-dir", &file]), 2);
+    assert!(err.contains("not a folder"), "{err}");
 }
 
 /// A batch of `n` copies of the cornell EXR in `dir/in`, as a frame sequence.
