@@ -1276,7 +1276,12 @@ fn pass_n<const N: usize, F: Fn(f32) -> f32 + Sync>(
         n_eff: p.min_clean as f32,
         // T = 0 (never trust the centre) as the largest finite factor, not ∞, so that a
         // zero distance gives weight 1 rather than 0 · ∞
-        inv_t: (1.0 / p.threshold).min(f64::from(f32::MAX)) as f32,
+        // T = 0 (also written −0) never trusts the centre: the largest finite 1/T
+        inv_t: if p.threshold > 0.0 {
+            (1.0 / p.threshold).min(f64::from(f32::MAX)) as f32
+        } else {
+            f32::MAX
+        },
     };
     // One entry per row: that row of every output plane and of the noisy mask.
     let mut planes_rows: Vec<std::vec::IntoIter<&mut [f32]>> =

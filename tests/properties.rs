@@ -390,6 +390,7 @@ fn the_cases_of_issue_9_are_refused_or_finite() {
         };
         for (t, s, k) in [
             (0.0, base.sigma_i, 1.0),
+            (-0.0, base.sigma_i, 1.0),
             (base.threshold, 1e-6, 1.0),
             (base.threshold, base.sigma_i, far / 5.0),
             (base.threshold, base.sigma_i, far),
@@ -413,6 +414,35 @@ fn the_cases_of_issue_9_are_refused_or_finite() {
                 .filter(|v| !v.is_finite())
                 .count();
             assert_eq!(bad, 0, "{m:?}");
+        }
+    }
+}
+
+/// Found by the `denoise` fuzz target: `--threshold -0` passed the range check (−0 is not
+/// below 0) and its 1/T was −∞, so a centre equal to its guide (d = 0) gave 0·∞ = NaN.
+#[test]
+fn negative_zero_threshold_is_zero() {
+    for ((w, h), v) in [(1, 1), (1, 9), (4, 4)]
+        .into_iter()
+        .flat_map(|s| [0.1f32, 0.25, 0.3, 0.7, 1.3, 3.7, 1e-3].map(|v| (s, v)))
+    {
+        let plane = (0..w * h).map(|i| v * (1.0 + 0.01 * i as f32)).collect();
+        let img = awam::Image::new(w, h, vec![plane], None, awam::Transfer::Linear).unwrap();
+        for base in [Params::DEFAULT, Params::PAPER] {
+            let p = Params {
+                threshold: -0.0,
+                ..base
+            };
+            let zero = awam::denoise(
+                &img,
+                &Params {
+                    threshold: 0.0,
+                    ..base
+                },
+            )
+            .unwrap();
+            let out = awam::denoise(&img, &p).unwrap();
+            assert_eq!(out.image, zero.image, "{w}x{h} {v} {:?}", base.mode);
         }
     }
 }
