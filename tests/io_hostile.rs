@@ -829,3 +829,56 @@ fn two_runs_of_the_binary_write_the_same_exr_bytes() {
     }
     assert!(outs[0] == outs[1], "two runs wrote different bytes");
 }
+
+/// Found by the exr_decode fuzz target: the exr crate reads an attribute with no type
+/// name and writes a file it cannot read back. Such a header is refused as damaged.
+#[test]
+fn an_attribute_without_a_type_is_refused_as_damaged() {
+    let d = tmp();
+    let p = d.path().join("x.exr");
+    let mut f = exr_header(3, 3, (0, 0, 7, 7));
+    f.pop();
+    f.extend(attr("scre", "", &[]));
+    f.push(0);
+    f.extend([0u8; 64]);
+    fs::write(&p, &f).unwrap();
+    let msg = io::read(&p, u64::MAX).unwrap_err().to_string();
+    assert!(msg.contains("attribute 'scre' has no type"), "{msg}");
+    // and a line order outside 0..=2
+    let mut f = exr_header(3, 3, (0, 0, 7, 7));
+    let at = f.windows(10).position(|w| w == b"lineOrder\0").unwrap();
+    let value = at + b"lineOrder\0lineOrder\0".len() + 4;
+    f[value] = 43;
+    f.extend([0u8; 64]);
+    fs::write(&p, &f).unwrap();
+    let msg = io::read(&p, u64::MAX).unwrap_err().to_string();
+    assert!(msg.contains("line order 43"), "{msg}");
+}
+
+/// Found by the exr_decode fuzz target: the exr crate writes the tiles of a random-order
+/// (RANDOM_Y) layer as they finish compressing, so two writes differed; awam writes them
+/// in order.
+#[test]
+fn a_random_order_tiled_file_is_written_the_same_every_time() {
+    let d = tmp();
+    let src = d.path().join("random.exr");
+    let mut layer = rgb_layer(64, 48, true, Compression::ZIP1, &["Z"], 9);
+    layer.encoding = Encoding {
+        compression: Compression::ZIP1,
+        blocks: Blocks::Tiles(Vec2(4, 4)),
+        line_order: LineOrder::Unspecified,
+    };
+    exr::prelude::Image::from_layer(layer)
+        .write()
+        .to_file(&src)
+        .unwrap();
+    let mut outs = Vec::new();
+    for i in 0..6 {
+        let out = d.path().join(format!("o{i}.exr"));
+        let mut decoded = io::read(&src, u64::MAX).unwrap();
+        let image = decoded.image.clone();
+        io::write(&out, &image, Some(&mut decoded.source)).unwrap();
+        outs.push(fs::read(&out).unwrap());
+    }
+    assert!(outs.windows(2).all(|w| w[0] == w[1]));
+}

@@ -266,7 +266,20 @@ impl RawHeaders {
     fn check(&self) -> Result<()> {
         for attrs in &self.headers {
             for a in attrs {
+                // Every attribute has a type name; the exr crate reads one without and
+                // writes a file it cannot read back (found by the exr_decode fuzz target).
+                if a.kind.is_empty() {
+                    return Err(Error::Decode(format!(
+                        "damaged OpenEXR header: attribute '{}' has no type",
+                        String::from_utf8_lossy(&a.name)
+                    )));
+                }
                 match (a.name.as_slice(), a.value.as_slice()) {
+                    (b"lineOrder", [order]) if *order > 2 => {
+                        return Err(Error::Decode(format!(
+                            "damaged OpenEXR header: line order {order} (0, 1 or 2 expected)"
+                        )))
+                    }
                     (b"compression", [code]) => match code {
                         0..=9 => {}
                         10 => return Err(Error::Unsupported("compression HTJ2K256".into())),
@@ -500,6 +513,12 @@ fn stored_type(s: &FlatSamples) -> exr::meta::attribute::SampleType {
 fn from_flat(mut file: FlatImage) -> Result<Decoded> {
     let mut substitutions = Vec::new();
     for layer in file.layer_data.iter_mut() {
+        // The exr crate writes the blocks of a random-order layer as they finish
+        // compressing, so its bytes would differ from run to run: write them in order
+        // (a valid random order, and the same bytes every time).
+        if layer.encoding.line_order == LineOrder::Unspecified {
+            layer.encoding.line_order = LineOrder::Increasing;
+        }
         let was = layer.encoding.compression;
         let lossy = layer
             .channel_data
