@@ -1,4 +1,4 @@
-//! The default mode: AWAM-MC made a Monte Carlo denoiser (ALGORITHM.md section 3).
+//! The default mode: AWAM-MC made a Monte Carlo denoiser (docs/algorithm.md section 3).
 //!
 //! The paper's structure is kept: statistical detection, firefly replacement by a robust
 //! local statistic, spatial × photometric weights, window growth, weighted power-mean

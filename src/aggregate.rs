@@ -1,11 +1,11 @@
-//! Weights and the weighted power mean (ALGORITHM.md 1.5, paper §3.2).
+//! Weights and the weighted power mean (docs/algorithm.md 1.5, paper §3.2).
 //!
 //! `α_k = β^(−d_k)`, `s_k = exp(−|p_k − c| / σ_I)`, `w_k = α_k s_k / Σ α_r s_r` and
 //! `Â = (Σ w_k p_k^κ)^(1/κ)`, with κ = 0 the weighted geometric mean. The weights are
 //! normalised in the log domain (subtracting the largest exponent), which is the same
 //! quantity but cannot underflow to 0/0 when every `s_k` is tiny (bright linear EXR values).
 
-/// Values below this are raised to it before a power mean with κ ≤ 0 (ALGORITHM.md 1.5).
+/// Values below this are raised to it before a power mean with κ ≤ 0 (docs/algorithm.md 1.5).
 pub const EPSILON: f64 = 1e-6;
 
 /// |κ| below this is taken as the κ → 0 limit, the geometric mean: `x^(1/κ)` is not

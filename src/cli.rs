@@ -112,7 +112,7 @@ pub struct DiffArgs {
 pub enum PresetArg {
     /// The improved Monte Carlo denoiser (README: "How the default differs from the paper").
     Default,
-    /// The paper's method read literally (ALGORITHM.md section 1).
+    /// The paper's method read literally (docs/algorithm.md section 1).
     Paper,
 }
 

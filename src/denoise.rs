@@ -1,4 +1,4 @@
-//! The whole paper pipeline on one image (ALGORITHM.md 1.1–1.6): per colour channel,
+//! The whole paper pipeline on one image (docs/algorithm.md 1.1–1.6): per colour channel,
 //! input hygiene ([`crate::sanitize`]), firefly replacement ([`crate::firefly`]), the noise
 //! mask ([`crate::noise`]) and reconstruction ([`crate::filter`]). Alpha passes through.
 //!

@@ -47,7 +47,8 @@ pub fn spp_of(path: &Path) -> Option<u32> {
 /// | bilateral | d 9; σ_colour 20, 40, 70, 110, 160; σ_space 2, 4 |
 /// | nlmeans | h 6, 10, 15, 22, 32, 45; patch 7; search 21 |
 ///
-/// These are the grids of `../shared/tools/peers.py`. AWAM-MC is not tuned.
+/// The same grids as the OpenCV comparison in the README ("Reproducing the paper"). AWAM-MC
+/// is not tuned.
 pub fn grid(method: &Method, tune: bool) -> Vec<Method> {
     if !tune {
         return vec![*method];

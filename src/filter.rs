@@ -1,4 +1,4 @@
-//! Reconstruction of noisy pixels with adaptive window growth (ALGORITHM.md 1.4–1.5,
+//! Reconstruction of noisy pixels with adaptive window growth (docs/algorithm.md 1.4–1.5,
 //! paper §3.2).
 //!
 //! Only pixels the mask flags change. For such a pixel, `S` is the set of clean pixels of

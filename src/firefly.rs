@@ -1,9 +1,9 @@
-//! Firefly test and median replacement (ALGORITHM.md 1.2, paper §3.1, `b_f`).
+//! Firefly test and median replacement (docs/algorithm.md 1.2, paper §3.1, `b_f`).
 //!
 //! A pixel is a firefly when `A > M + K·σ`, with `M` the median and `σ` the population
 //! standard deviation of its m×m window (centre included, cut to the image). All fireflies
 //! are replaced by their window median at once: the medians come from the uncorrected
-//! input. As ALGORITHM.md section 2 notes, the centre inflates σ, so with K ≥ 4 the test
+//! input. As docs/algorithm.md section 2 notes, the centre inflates σ, so with K ≥ 4 the test
 //! cannot fire at m = 3; the paper preset keeps that on purpose.
 
 use crate::stats::{gather, mean_std, median};
@@ -71,7 +71,7 @@ mod tests {
 
     #[test]
     fn lone_firefly_hides_itself_at_m3() {
-        // The property ALGORITHM.md section 2 states: at m = 3 the outlier is at most
+        // The property docs/algorithm.md section 2 states: at m = 3 the outlier is at most
         // sqrt(8) = 2.83 sigma above the median, so K = 4 never fires.
         let mut a = vec![10.0; 9];
         a[4] = 1.0e6;

@@ -1,7 +1,7 @@
 //! The one internal image type: planar `f32`, any number of colour channels, optional alpha.
 //!
 //! Every algorithm works on this type and never sees a file format. Values are either
-//! display-encoded on the 0–255 scale (what PNG stores, ALGORITHM.md 1.7) or linear
+//! display-encoded on the 0–255 scale (what PNG stores, docs/algorithm.md 1.7) or linear
 //! radiance (what EXR stores); [`Transfer`] says which, and the writers convert between them.
 
 use crate::error::{Error, Result};

@@ -1,6 +1,6 @@
 //! awam: a denoiser for Monte Carlo renders after the fuzzy AWAM-MC model
 //! ("fuzzy model for noise removal in Monte Carlo rendering, based on aggregation functions
-//! and an adaptive window size"; `ALGORITHM.md` restates it).
+//! and an adaptive window size"; `docs/algorithm.md` restates it).
 //!
 //! The pipeline, by module: [`sanitize`] (non-finite and negative samples), [`firefly`]
 //! (firefly test and median replacement), [`noise`] (statistical noise mask), [`filter`]

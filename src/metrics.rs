@@ -1,10 +1,10 @@
-//! Image quality metrics (paper §3.3, ALGORITHM.md 1.8): MAE and PSNR over all channels on
+//! Image quality metrics (paper §3.3, docs/algorithm.md 1.8): MAE and PSNR over all channels on
 //! the 0–255 scale, plus SSIM, and relMSE on linear values for EXR.
 //!
 //! Images are judged as their files store them: 8-bit PNG values as integers, 16-bit PNG
 //! values rounded to 16 bits then put on the 0–255 scale, EXR values rounded to the file's
 //! sample type, then passed through the sRGB curve, clamped and rounded to 8 bits (as
-//! `../shared/tools/peers.py` judges EXR frames). Every sum runs serially in a fixed order
+//! the OpenCV comparison in the README judges EXR frames). Every sum runs serially in a fixed order
 //! in f64, so the numbers are exact for 8-bit data and identical run to run.
 
 use crate::color::linear_to_srgb;

@@ -1,4 +1,4 @@
-//! Statistical noise test (ALGORITHM.md 1.3, paper §3.1, the mask `b`).
+//! Statistical noise test (docs/algorithm.md 1.3, paper §3.1, the mask `b`).
 //!
 //! On the firefly-corrected plane `A1`, a pixel is noisy when `|A1 − μ| > T·σ`, with `μ`
 //! and `σ` the population mean and standard deviation of its m×m window (centre included,
@@ -49,7 +49,7 @@ mod tests {
     fn hand_computed_mask() {
         // 3x3: centre 20 among 10s. Centre window: mu = 100/9 = 11.11, sigma = 10*sqrt(8)/9
         // = 3.143; |20 - 11.11| = 8.89 > 1.5 * 3.143 -> noisy, and > 2.8 * 3.143 = 8.80 too,
-        // but not > 2.83 * 3.143 = 8.894 (the sqrt(N-1) bound of ALGORITHM.md section 2).
+        // but not > 2.83 * 3.143 = 8.894 (the sqrt(N-1) bound of docs/algorithm.md section 2).
         // Corner (0,0): window {10,10,10,20}: mu 12.5, sigma 4.33; |10-12.5| = 2.5 < 6.5.
         let mut a = vec![10.0; 9];
         a[4] = 20.0;

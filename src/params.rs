@@ -1,4 +1,4 @@
-//! Validated parameters of the AWAM-MC model (ALGORITHM.md section 1) and their presets.
+//! Validated parameters of the AWAM-MC model (docs/algorithm.md section 1) and their presets.
 //!
 //! The CLI converts its flags into [`Params`] once; everything below the CLI takes this
 //! plain struct. [`Params::validate`] is the single place that knows the allowed ranges.
@@ -25,9 +25,9 @@ pub const MIN_SIGMA_I: f64 = 1e-6;
 /// Which algorithm the parameters drive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
-    /// ALGORITHM.md section 1, literally.
+    /// docs/algorithm.md section 1, literally.
     Paper,
-    /// The improved Monte Carlo denoiser (ALGORITHM.md section 3, [`crate::adaptive`]).
+    /// The improved Monte Carlo denoiser (docs/algorithm.md section 3, [`crate::adaptive`]).
     Adaptive,
 }
 
@@ -60,13 +60,13 @@ pub struct Params {
 pub enum Preset {
     /// The improved default mode.
     Default,
-    /// ALGORITHM.md section 1, literally.
+    /// docs/algorithm.md section 1, literally.
     Paper,
 }
 
 impl Params {
     /// The `paper` preset: the paper's ranges where it gives them (T ∈ [1.5, 3], K ∈ [4, 8]),
-    /// and for the values it leaves open the ones ALGORITHM.md section 2 measured with.
+    /// and for the values it leaves open the ones docs/algorithm.md section 2 measured with.
     pub const PAPER: Params = Params {
         mode: Mode::Paper,
         window: 3,

@@ -1,5 +1,5 @@
 //! Local window statistics shared by the detection steps: the cut-to-image window
-//! (ALGORITHM.md 1.1), its median (even count: mean of the two middle values) and its
+//! (docs/algorithm.md 1.1), its median (even count: mean of the two middle values) and its
 //! population mean and standard deviation (divide by |W|, centre included).
 
 /// The half-open index range of a window of half-size `r` centred on `c`, cut to `0..n`.

@@ -96,7 +96,7 @@ fn inserted_fireflies_are_removed_in_every_fixture() {
 
 #[test]
 fn a_lone_firefly_in_a_flat_image_cannot_hide_itself() {
-    // The paper's test misses this at m = 3 (ALGORITHM.md section 2); leave-one-out does not.
+    // The paper's test misses this at m = 3 (docs/algorithm.md section 2); leave-one-out does not.
     for v in [0.01f32, 0.5, 40.0] {
         let mut plane = vec![v; 15 * 15];
         plane[7 * 15 + 7] = 20.0 * v;
@@ -265,7 +265,7 @@ fn awam_and_best_baseline(cells: &[awam::eval::Cell]) -> (awam::metrics::Scores,
 }
 
 /// At the default parameters: PSNR above the best of the four baselines, each tuned over its
-/// grid (the same grid as peers.py), and a lower MAE, in every (scene, spp) cell, for EXR and
+/// grid (the grids of the README's OpenCV comparison), and a lower MAE, in every (scene, spp) cell, for EXR and
 /// PNG input, by at least issue 4's 1.0 dB; prints the whole table
 /// (`cargo test --test default_mode -- --nocapture`).
 #[test]

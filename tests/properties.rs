@@ -113,7 +113,7 @@ proptest! {
         prop_assert_eq!(a.firefly_mask, b.firefly_mask);
     }
 
-    /// ALGORITHM.md section 3 / issue 4: for linear input, scaling by 2^k scales the output
+    /// docs/algorithm.md section 3 / issue 4: for linear input, scaling by 2^k scales the output
     /// by 2^k within 1e-4 relative, for k from -8 to 8.
     #[test]
     fn default_mode_is_exposure_invariant(img in image(Transfer::Linear), k in -8i32..=8, p in params(Mode::Adaptive)) {

@@ -1,4 +1,4 @@
-//! The paper preset checked against a slow, literal implementation of ALGORITHM.md
+//! The paper preset checked against a slow, literal implementation of docs/algorithm.md
 //! section 1, written separately from the crate (no shared code): nested loops, full sorts,
 //! direct formulas. Random images with planted fireflies, random parameters.
 

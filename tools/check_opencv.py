@@ -4,7 +4,7 @@
   python3 tools/check_opencv.py [--awam target/release/awam]
   python3 tools/check_opencv.py --write-vectors tests/opencv   # the vectors tests/opencv.rs uses
 
-Needs the peers environment (../shared/tools/setup-peers.sh: numpy, opencv-python-headless).
+Needs numpy and opencv-python-headless (pip install numpy opencv-python-headless).
 The median must equal cv2.medianBlur exactly away from the borders (awam replicates the
 border like OpenCV, so it is compared everywhere too); Gaussian and bilateral are reported
 as the largest and mean absolute difference (OpenCV uses fixed-point arithmetic for 8-bit
