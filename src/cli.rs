@@ -582,22 +582,23 @@ pub(crate) enum FileId {
 
 impl FileId {
     pub(crate) fn of(path: &Path) -> FileId {
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::MetadataExt;
-            let inode = |p: &Path| std::fs::metadata(p).map(|m| FileId::Inode(m.dev(), m.ino()));
-            if let Ok(id) = inode(path) {
-                return id;
-            }
-            // `missing/../file` names `file`, which may exist
-            let resolved = resolve(path);
-            if let Ok(id) = inode(&resolved) {
-                return id;
-            }
-            return FileId::Path(resolved);
-        }
-        #[allow(unreachable_code)]
-        FileId::Path(resolve(path))
+        // `missing/../file` names `file`, which may exist: try the resolved path too
+        let resolved = resolve(path);
+        FileId::inode(path)
+            .or_else(|| FileId::inode(&resolved))
+            .unwrap_or(FileId::Path(resolved))
+    }
+
+    #[cfg(unix)]
+    fn inode(path: &Path) -> Option<FileId> {
+        use std::os::unix::fs::MetadataExt;
+        let m = std::fs::metadata(path).ok()?;
+        Some(FileId::Inode(m.dev(), m.ino()))
+    }
+
+    #[cfg(not(unix))]
+    fn inode(_: &Path) -> Option<FileId> {
+        None
     }
 }
 

@@ -296,39 +296,36 @@ fn a_frame_that_would_need_more_memory_than_allowed_is_refused_before_decoding()
         ]),
         0,
     );
-    for bad in ["0", "lots", "-5M"] {
+    fs::remove_file(&out).unwrap();
+    refused(&out, "--max-memory", &["0", "lots", "-5M"]);
+}
+
+/// Each value of `flag` is a usage error that names the flag, and nothing is written.
+fn refused(out: &Path, flag: &str, values: &[&str]) {
+    for bad in values {
         let err = expect_code(
             &awam(&[
                 &"denoise",
                 &fixture("cornell", EXR16),
                 &"-o",
                 &out,
-                &"--max-memory",
-                &bad,
+                &flag,
+                bad,
             ]),
             2,
         );
-        assert!(err.contains("--max-memory"), "{bad}: {err}");
+        assert!(err.contains(flag), "{bad}: {err}");
     }
+    assert!(!out.exists());
 }
 
 #[test]
 fn thread_counts_are_bounded() {
     let d = tmp();
     let out = d.path().join("o.exr");
-    for bad in ["1000000", "18446744073709551616", "-1", "many"] {
-        let err = expect_code(
-            &awam(&[
-                &"denoise",
-                &fixture("cornell", EXR16),
-                &"-o",
-                &out,
-                &"--threads",
-                &bad,
-            ]),
-            2,
-        );
-        assert!(err.contains("--threads"), "{bad}: {err}");
-    }
-    assert!(!out.exists());
+    refused(
+        &out,
+        "--threads",
+        &["1000000", "18446744073709551616", "-1", "many"],
+    );
 }

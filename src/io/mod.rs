@@ -348,12 +348,6 @@ pub fn lossless_substitutions(source: &Source) -> Vec<exr::Substitution> {
     }
 }
 
-/// The width and height a file's header declares, without decoding its pixels.
-pub fn dimensions(path: &Path) -> Result<(usize, usize)> {
-    let f = footprint(path)?;
-    Ok((f.width, f.height))
-}
-
 /// Writes a one-byte-per-pixel mask as an 8-bit gray PNG, atomically.
 pub fn write_mask(path: &Path, width: usize, height: usize, mask: &[u8]) -> Result<()> {
     png::write_gray8(path, width, height, mask)
