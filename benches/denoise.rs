@@ -67,14 +67,14 @@ fn kernels(c: &mut Criterion) {
     let plane = &img.color[0];
     let mut a1 = vec![0f32; w * h];
     let mut mask = vec![0u8; w * h];
-    awam::firefly::replace_fireflies(plane, w, h, p.window, p.firefly_k, &mut a1, &mut mask);
+    awam::bench::replace_fireflies(plane, w, h, p.window, p.firefly_k, &mut a1, &mut mask);
     let mut g = c.benchmark_group("kernels-256x192");
     g.throughput(Throughput::Elements((w * h) as u64));
     for (n, pool) in pools() {
         g.bench_function(BenchmarkId::new("firefly", n), |b| {
             b.iter(|| {
                 pool.install(|| {
-                    awam::firefly::replace_fireflies(
+                    awam::bench::replace_fireflies(
                         plane,
                         w,
                         h,
@@ -89,13 +89,13 @@ fn kernels(c: &mut Criterion) {
         g.bench_function(BenchmarkId::new("noise", n), |b| {
             b.iter(|| {
                 pool.install(|| {
-                    awam::noise::noise_mask(&a1, w, h, p.window, p.threshold, &mut mask)
+                    awam::bench::noise_mask(&a1, w, h, p.window, p.threshold, &mut mask)
                 })
             })
         });
         let mut out = vec![0f32; w * h];
         g.bench_function(BenchmarkId::new("reconstruct", n), |b| {
-            b.iter(|| pool.install(|| awam::filter::reconstruct(&a1, &mask, w, h, &p, &mut out)))
+            b.iter(|| pool.install(|| awam::bench::reconstruct(&a1, &mask, w, h, &p, &mut out)))
         });
     }
     g.finish();

@@ -23,16 +23,25 @@ pub enum Error {
     /// The header declares more pixels than the configured limit; nothing was decoded.
     #[error("{width}x{height} is {pixels} pixels, more than the limit of {limit} (raise it with --max-pixels)")]
     TooLarge {
+        /// The declared width.
         width: usize,
+        /// The declared height.
         height: usize,
+        /// width × height.
         pixels: u64,
+        /// The limit it broke.
         limit: u64,
     },
 
     /// Decoding and writing the file back would take more memory than the limit allows;
     /// nothing was decoded.
     #[error("needs about {}, more than the {} available (set --max-memory)", human_bytes(*need), human_bytes(*limit))]
-    NeedsMemory { need: u64, limit: u64 },
+    NeedsMemory {
+        /// The estimate, in bytes.
+        need: u64,
+        /// The limit it broke, in bytes.
+        limit: u64,
+    },
 
     /// Two images that must match (an output and its reference) do not.
     #[error("{0}")]

@@ -22,12 +22,15 @@ type ValueMap = fn(f32) -> f32;
 /// A planar image: `color[c][y * width + x]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Image {
+    /// Pixels per row.
     pub width: usize,
+    /// Rows.
     pub height: usize,
     /// One plane per colour channel (1 for gray, 3 for RGB), each `width * height` long.
     pub color: Vec<Vec<f32>>,
     /// Alpha, carried beside the colour and never filtered.
     pub alpha: Option<Vec<f32>>,
+    /// How the values encode light.
     pub transfer: Transfer,
 }
 

@@ -1,42 +1,69 @@
-//! awam: a denoiser for Monte Carlo renders after the fuzzy AWAM-MC model
-//! ("fuzzy model for noise removal in Monte Carlo rendering, based on aggregation functions
-//! and an adaptive window size"; `docs/algorithm.md` restates it).
+//! awam: a denoiser for Monte Carlo renders after the fuzzy AWAM-MC model ("fuzzy model for
+//! noise removal in Monte Carlo rendering, based on aggregation functions and an adaptive
+//! window size").
 //!
-//! The pipeline, by module: [`sanitize`] (non-finite and negative samples), [`firefly`]
-//! (firefly test and median replacement), [`noise`] (statistical noise mask), [`filter`]
-//! (window growth and reconstruction) with [`aggregate`] (weights and power mean), all run
-//! by [`denoise`]. [`io`] reads and writes PNG and OpenEXR at the edge; the algorithm only
-//! sees [`Image`].
+//! Two presets run the model ([`Preset`]): `paper`, the method read literally, and
+//! `default`, the model made a Monte Carlo denoiser. `docs/algorithm.md` in the repository
+//! explains both, stage by stage; each stage is a file named after it, in `src/paper/` and
+//! `src/default/`.
+//!
+//! ```no_run
+//! use awam::{io, Params};
+//! # fn main() -> awam::Result<()> {
+//! let mut decoded = io::read(std::path::Path::new("frame.exr"), io::DEFAULT_MAX_PIXELS)?;
+//! let out = awam::denoise(&decoded.image, &Params::DEFAULT)?;
+//! println!("{} noisy pixels", out.summary.noisy_pixels);
+//! io::write(std::path::Path::new("clean.exr"), &out.image, Some(&mut decoded.source))?;
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! The public API: [`denoise`] with [`Params`] and [`Preset`], [`Image`], [`io`] (PNG and
+//! OpenEXR read and write, the only code that knows file formats), [`Method`] (awam and the
+//! four classical baselines behind one call) and [`eval`] (the paper's metrics and the
+//! method comparison `awam eval` prints). Everything else is private.
 #![deny(unsafe_code)]
+#![warn(missing_docs)]
 
-pub mod adaptive;
-pub mod aggregate;
-pub mod baselines;
-pub mod batch;
-pub mod cli;
-pub mod cli_denoise;
-pub mod cli_diff;
-pub mod cli_eval;
-pub mod color;
-pub mod denoise;
-pub mod error;
+mod baselines;
+mod color;
+mod cpu;
+mod default;
+mod error;
 pub mod eval;
-pub mod fastmath;
-pub mod filter;
-pub mod firefly;
-pub mod font;
-pub mod image;
+mod image;
 pub mod io;
-pub mod method;
-pub mod metrics;
-pub mod noise;
-pub mod params;
-pub mod report;
-pub mod sanitize;
-pub mod stats;
+mod method;
+mod output;
+mod paper;
+mod params;
+mod sanitize;
+mod stats;
 
-pub use crate::denoise::{denoise, Denoised, Report};
+#[cfg(feature = "cli")]
+#[doc(hidden)]
+pub mod cli;
+
+#[doc(hidden)]
+pub mod bench;
+
 pub use crate::error::{Error, Result};
 pub use crate::image::{Image, Transfer};
 pub use crate::method::Method;
-pub use crate::params::{Mode, Params, Preset};
+pub use crate::output::{Denoised, Summary};
+pub use crate::params::{Params, Preset};
+
+/// Denoises every colour channel of `input` with `params` (alpha passes through): the
+/// paper's method for [`Preset::Paper`], the default preset's pipeline for
+/// [`Preset::Default`]. Fails only on invalid parameters, or on a colour layout a preset
+/// does not take (the default preset takes 1 to 4 colour channels).
+///
+/// The output is the same, bit for bit, for any number of rayon threads and on every
+/// instruction set.
+pub fn denoise(input: &Image, params: &Params) -> Result<Denoised> {
+    params.validate()?;
+    match params.preset {
+        Preset::Paper => paper::run(input, params),
+        Preset::Default => default::run(input, params),
+    }
+}

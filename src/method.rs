@@ -10,28 +10,37 @@ use crate::params::{show, Params};
 /// One method with its parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Method {
+    /// AWAM-MC, either preset ([`crate::denoise`]).
     Awam(Params),
+    /// The median of the (2r+1)² window, per channel.
     Median {
+        /// r, 1 to 50.
         radius: usize,
     },
+    /// Gaussian blur.
     Gaussian {
+        /// Standard deviation in pixels, in (0, 40].
         sigma: f64,
     },
+    /// The bilateral filter, as OpenCV's `bilateralFilter`.
     Bilateral {
+        /// Neighbourhood diameter, 0 to 101; 0 derives it from `sigma_space`.
         diameter: i32,
+        /// Colour σ on the 0–255 scale.
         sigma_color: f64,
+        /// Space σ in pixels.
         sigma_space: f64,
     },
+    /// Non-local means, as OpenCV's `fastNlMeansDenoisingColored`.
     NlMeans {
+        /// Filter strength on the 0–255 scale.
         h: f64,
+        /// Patch side, odd.
         patch: usize,
+        /// Search window side, odd.
         search: usize,
     },
 }
-
-/// The largest [`Method::reach`] of an accepted method: the default mode's largest window
-/// (255) has radius 127; the baselines' windows are capped below it.
-pub const MAX_REACH: usize = crate::params::MAX_WINDOW / 2;
 
 /// The largest Gaussian σ accepted: its kernel (`round(6σ + 1) | 1` taps) is 241 wide.
 pub const MAX_SIGMA: f64 = 40.0;
@@ -44,6 +53,10 @@ pub const MAX_SIGMA_SPACE: f64 = 33.0;
 pub const NAMES: [&str; 5] = ["awam", "median", "gaussian", "bilateral", "nlmeans"];
 
 impl Method {
+    /// The largest [`Method::reach`] of an accepted method: AWAM-MC's largest window (255)
+    /// has radius 127; the baselines' windows are capped below it.
+    pub const MAX_REACH: usize = crate::params::MAX_WINDOW / 2;
+
     /// Median with radius 1 (3×3).
     pub const MEDIAN: Method = Method::Median { radius: 1 };
     /// Gaussian with σ = 1.
@@ -142,7 +155,7 @@ impl Method {
                         "--sigma must be at most {MAX_SIGMA} (got {}): the kernel would be \
                          wider than {} pixels",
                         show(sigma),
-                        2 * MAX_REACH + 1
+                        2 * Method::MAX_REACH + 1
                     ));
                 }
                 Ok(())
@@ -183,7 +196,7 @@ impl Method {
     }
 
     /// Runs the method. AWAM-MC goes through [`crate::denoise`]; the baselines run on the
-    /// sRGB-encoded 0–255 values an 8-bit frame would hold (see [`crate::baselines`]), so on
+    /// sRGB-encoded 0–255 values an 8-bit frame would hold (see `src/baselines/`), so on
     /// EXR input they clip values above 1, as they do in OpenCV. Alpha is never filtered.
     pub fn apply(&self, input: &Image) -> Result<Image> {
         self.validate()?;

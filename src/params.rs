@@ -22,21 +22,12 @@ pub(crate) fn show(v: f64) -> String {
 /// Smallest σ_I accepted (both modes).
 pub const MIN_SIGMA_I: f64 = 1e-6;
 
-/// Which algorithm the parameters drive.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Mode {
-    /// docs/algorithm.md section 1, literally.
-    Paper,
-    /// The improved Monte Carlo denoiser (docs/algorithm.md section 3, [`crate::adaptive`]).
-    Adaptive,
-}
-
 /// Every parameter of the model, under the names the CLI uses. What each means in the
-/// default mode is documented on [`Params::DEFAULT`].
+/// default preset is documented on [`Params::DEFAULT`] (and docs/algorithm.md 3.6).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Params {
-    /// The algorithm.
-    pub mode: Mode,
+    /// The algorithm: the preset the other values are read by.
+    pub preset: Preset,
     /// `--window`, m: side of the detection window (odd, ≥ 3).
     pub window: usize,
     /// `--threshold`, T: a pixel is noisy when it is more than T local σ from the local mean.
@@ -55,20 +46,47 @@ pub struct Params {
     pub kappa: f64,
 }
 
-/// The named parameter sets.
+/// The two presets: each is an algorithm and its parameter values ([`Params::DEFAULT`],
+/// [`Params::PAPER`]). `--preset` names them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
-    /// The improved default mode.
+    /// The product: AWAM-MC made a Monte Carlo denoiser (docs/algorithm.md section 3).
     Default,
-    /// docs/algorithm.md section 1, literally.
+    /// The paper's method read literally (docs/algorithm.md section 1).
     Paper,
+}
+
+impl Preset {
+    /// Both, in the order `--help` lists them.
+    pub const ALL: [Preset; 2] = [Preset::Default, Preset::Paper];
+
+    /// The name `--preset` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Default => "default",
+            Preset::Paper => "paper",
+        }
+    }
+
+    /// The preset called `name` (as [`Preset::name`] spells it).
+    pub fn from_name(name: &str) -> Option<Preset> {
+        Preset::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// The preset's parameters.
+    pub fn params(self) -> Params {
+        match self {
+            Preset::Default => Params::DEFAULT,
+            Preset::Paper => Params::PAPER,
+        }
+    }
 }
 
 impl Params {
     /// The `paper` preset: the paper's ranges where it gives them (T ∈ [1.5, 3], K ∈ [4, 8]),
     /// and for the values it leaves open the ones docs/algorithm.md section 2 measured with.
     pub const PAPER: Params = Params {
-        mode: Mode::Paper,
+        preset: Preset::Paper,
         window: 3,
         threshold: 1.5,
         firefly_k: 6.0,
@@ -79,7 +97,7 @@ impl Params {
         kappa: 1.0,
     };
 
-    /// The `default` preset (the improved mode). The same names, read so:
+    /// The `default` preset (docs/algorithm.md section 3). The same names, read so:
     /// `window` the window every pixel uses before any growth; `threshold` T scales the
     /// centre's own membership (a larger T trusts the centre more); `firefly_k` K the
     /// leave-one-out firefly threshold in robust σ (MAD) units; `min_clean` the effective
@@ -87,7 +105,7 @@ impl Params {
     /// spatial decay; `sigma_i` σ_I as a multiple of the local noise level; `kappa` the
     /// power-mean exponent on linear values.
     pub const DEFAULT: Params = Params {
-        mode: Mode::Adaptive,
+        preset: Preset::Default,
         window: 5,
         threshold: 7.0,
         firefly_k: 4.0,
@@ -97,14 +115,6 @@ impl Params {
         sigma_i: 2.1,
         kappa: 1.0,
     };
-
-    /// The parameters of a preset.
-    pub fn preset(preset: Preset) -> Params {
-        match preset {
-            Preset::Default => Params::DEFAULT,
-            Preset::Paper => Params::PAPER,
-        }
-    }
 
     /// How far from a pixel the model reads, in pixels: the largest window's radius.
     pub fn reach(&self) -> usize {
@@ -168,18 +178,18 @@ impl Params {
                 show(self.sigma_i)
             ));
         }
-        if self.mode == Mode::Adaptive && self.kappa.abs() > MAX_ADAPTIVE_KAPPA {
+        if self.preset == Preset::Default && self.kappa.abs() > MAX_DEFAULT_KAPPA {
             return bad(format!(
                 "--kappa must be from -{m} to {m} in the default preset (got {}): its power \
                  means are taken in single precision, where v^kappa of a frame's range of \
                  values overflows beyond that",
                 show(self.kappa),
-                m = MAX_ADAPTIVE_KAPPA
+                m = MAX_DEFAULT_KAPPA
             ));
         }
-        // In the default mode min_clean is an effective count: a target the largest
+        // In the default preset min_clean is an effective count: a target the largest
         // window cannot reach just means "always grow to max_window".
-        if self.mode == Mode::Paper && self.min_clean > self.max_window * self.max_window {
+        if self.preset == Preset::Paper && self.min_clean > self.max_window * self.max_window {
             return bad(format!(
                 "--min-clean ({}) can never be met in a {}x{} window",
                 self.min_clean, self.max_window, self.max_window
@@ -189,9 +199,9 @@ impl Params {
     }
 }
 
-/// The largest `|κ|` of the default mode: v^κ stays within single precision for values
+/// The largest `|κ|` of the default preset: v^κ stays within single precision for values
 /// from 2^-30 to 2^30 times the frame's median level.
-pub const MAX_ADAPTIVE_KAPPA: f64 = 4.0;
+pub const MAX_DEFAULT_KAPPA: f64 = 4.0;
 
 impl Default for Params {
     fn default() -> Self {
@@ -237,13 +247,17 @@ mod tests {
         assert!(with(|p| p.kappa = -2.0).is_ok());
         // the paper preset takes any finite kappa; the default one at most 4 either way
         assert!(with(|p| p.kappa = -50.0).is_ok());
-        let adaptive = |k: f64| {
+        let default_preset = |k: f64| {
             let mut p = Params::DEFAULT;
             p.kappa = k;
             p.validate()
         };
-        assert!(adaptive(4.0).is_ok() && adaptive(-4.0).is_ok() && adaptive(0.0).is_ok());
-        assert!(adaptive(4.5).is_err() && adaptive(-50.0).is_err());
+        assert!(
+            default_preset(4.0).is_ok()
+                && default_preset(-4.0).is_ok()
+                && default_preset(0.0).is_ok()
+        );
+        assert!(default_preset(4.5).is_err() && default_preset(-50.0).is_err());
     }
 
     #[test]

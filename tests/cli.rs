@@ -321,7 +321,7 @@ fn output_is_byte_identical_for_every_thread_count() {
     });
 }
 
-/// The default mode's filtering kernel is built for several instruction sets (4, 8 and 16
+/// The default preset's filtering kernel is built for several instruction sets (4, 8 and 16
 /// lanes) and picks the widest at run time; `AWAM_MAX_ISA` caps it. Every build must give
 /// the same bytes (on a machine without AVX2 or AVX-512 the caps change nothing and the
 /// test still passes).

@@ -43,11 +43,11 @@ fn json_and_csv_agree_with_the_library() {
     let csv = stdout(&awam(&[&"eval", &"--reference", &r, &i, &"--csv"]));
     let reference = awam::io::read(&r, u64::MAX).unwrap();
     let input = awam::io::read(&i, u64::MAX).unwrap();
-    let s = awam::metrics::score(
+    let s = awam::eval::metrics::score(
         &input.image,
-        awam::metrics::Storage::of(&input.source),
+        awam::eval::metrics::Storage::of(&input.source),
         &reference.image,
-        awam::metrics::Storage::of(&reference.source),
+        awam::eval::metrics::Storage::of(&reference.source),
     )
     .unwrap();
     assert!(json.contains(&format!("\"psnr\": {}", s.psnr)), "{json}");

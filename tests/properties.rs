@@ -1,11 +1,11 @@
 //! Invariants of both modes on random images (proptest): a constant image stays constant,
 //! size, channel count and alpha are kept, the result does not depend on the thread count;
-//! the paper preset changes only flagged pixels; the default mode is exposure-invariant.
+//! the paper preset changes only flagged pixels; the default preset is exposure-invariant.
 
-use awam::{Image, Mode, Params, Transfer};
+use awam::{Image, Params, Preset, Transfer};
 use proptest::prelude::*;
 
-fn params(mode: Mode) -> impl Strategy<Value = Params> {
+fn params(preset: Preset) -> impl Strategy<Value = Params> {
     (
         0usize..3,
         0.5f64..8.0,
@@ -19,13 +19,13 @@ fn params(mode: Mode) -> impl Strategy<Value = Params> {
         .prop_map(move |(w, t, k, n, g, beta, sigma_i, kappa)| {
             let window = 3 + 2 * w;
             let max_window = window + 2 * g;
-            let min_clean = if mode == Mode::Paper {
+            let min_clean = if preset == Preset::Paper {
                 n.min(max_window * max_window)
             } else {
                 n
             };
             Params {
-                mode,
+                preset,
                 window,
                 threshold: t,
                 firefly_k: k,
@@ -39,7 +39,7 @@ fn params(mode: Mode) -> impl Strategy<Value = Params> {
 }
 
 fn any_params() -> impl Strategy<Value = Params> {
-    prop_oneof![params(Mode::Paper), params(Mode::Adaptive)]
+    prop_oneof![params(Preset::Paper), params(Preset::Default)]
 }
 
 fn image(transfer: Transfer) -> impl Strategy<Value = Image> {
@@ -90,7 +90,7 @@ proptest! {
     }
 
     #[test]
-    fn paper_preset_changes_only_flagged_pixels(img in image(Transfer::Srgb255), p in params(Mode::Paper)) {
+    fn paper_preset_changes_only_flagged_pixels(img in image(Transfer::Srgb255), p in params(Preset::Paper)) {
         let out = awam::denoise(&img, &p).unwrap();
         for (c, plane) in out.image.color.iter().enumerate() {
             for (i, &v) in plane.iter().enumerate() {
@@ -116,7 +116,7 @@ proptest! {
     /// docs/algorithm.md section 3 / issue 4: for linear input, scaling by 2^k scales the output
     /// by 2^k within 1e-4 relative, for k from -8 to 8.
     #[test]
-    fn default_mode_is_exposure_invariant(img in image(Transfer::Linear), k in -8i32..=8, p in params(Mode::Adaptive)) {
+    fn default_preset_is_exposure_invariant(img in image(Transfer::Linear), k in -8i32..=8, p in params(Preset::Default)) {
         let scale = 2f32.powi(k);
         let scaled = Image { color: img.color.iter().map(|pl| pl.iter().map(|v| v * scale).collect()).collect(), ..img.clone() };
         let a = awam::denoise(&img, &p).unwrap();
@@ -191,7 +191,11 @@ fn wide_params() -> impl Strategy<Value = Params> {
                 kappa,
             )| {
                 Params {
-                    mode: if paper { Mode::Paper } else { Mode::Adaptive },
+                    preset: if paper {
+                        Preset::Paper
+                    } else {
+                        Preset::Default
+                    },
                     window,
                     // mostly near the window, so that more cases are accepted
                     max_window: if max_window < 8 {
@@ -299,7 +303,7 @@ proptest! {
         if method.validate().is_err() {
             return Ok(());
         }
-        prop_assert!(method.reach() <= awam::method::MAX_REACH, "{:?} reaches {}", method, method.reach());
+        prop_assert!(method.reach() <= awam::Method::MAX_REACH, "{:?} reaches {}", method, method.reach());
         let out = method.apply(&img);
         prop_assert!(out.is_ok(), "{:?}: {:?}", method, out.err());
         let out = out.unwrap();
@@ -383,7 +387,7 @@ fn the_cases_of_issue_9_are_refused_or_finite() {
         assert!(m.validate().unwrap_err().is_usage(), "{m:?}");
     }
     for base in [Params::DEFAULT, Params::PAPER] {
-        let far = if base.mode == awam::Mode::Paper {
+        let far = if base.preset == awam::Preset::Paper {
             100.0
         } else {
             4.0
@@ -442,7 +446,7 @@ fn negative_zero_threshold_is_zero() {
             )
             .unwrap();
             let out = awam::denoise(&img, &p).unwrap();
-            assert_eq!(out.image, zero.image, "{w}x{h} {v} {:?}", base.mode);
+            assert_eq!(out.image, zero.image, "{w}x{h} {v} {:?}", base.preset);
         }
     }
 }

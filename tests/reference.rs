@@ -131,7 +131,7 @@ fn paper_preset_matches_the_literal_reference() {
         let (w, h) = (5 + rng.below(20), 4 + rng.below(14));
         let window = [3, 3, 5, 7][rng.below(4)];
         let p = Params {
-            mode: awam::Mode::Paper,
+            preset: awam::Preset::Paper,
             window,
             threshold: [0.5, 1.0, 1.5, 2.0, 3.0][rng.below(5)],
             firefly_k: [0.5, 1.0, 2.0, 2.5, 4.0, 6.0][rng.below(6)],

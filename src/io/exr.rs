@@ -26,7 +26,9 @@ type FlatImage = exr::image::FlatImage;
 /// Sample precision of one channel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SampleType {
+    /// 16-bit half float.
     F16,
+    /// 32-bit float.
     F32,
 }
 

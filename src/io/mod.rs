@@ -34,7 +34,9 @@ use std::path::Path;
 /// A supported file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
+    /// PNG, 8 or 16 bits per sample.
     Png,
+    /// OpenEXR.
     Exr,
 }
 
@@ -76,6 +78,7 @@ impl Format {
         }
     }
 
+    /// The format's name, for messages.
     pub fn name(self) -> &'static str {
         match self {
             Format::Png => "PNG",
@@ -88,7 +91,10 @@ impl Format {
 #[derive(Clone, Debug)]
 pub enum Source {
     /// A PNG of this bit depth (8 or 16).
-    Png { bit_depth: u8 },
+    Png {
+        /// 8 or 16.
+        bit_depth: u8,
+    },
     /// An EXR, with its other layers, channels, attributes, sample types and compression.
     Exr(Box<exr::ExrSource>),
 }
@@ -96,7 +102,9 @@ pub enum Source {
 /// An image read from a file, with what the file was.
 #[derive(Clone, Debug)]
 pub struct Decoded {
+    /// The beauty image, as the algorithm sees it.
     pub image: Image,
+    /// Everything else the file held, for [`write()`] to write back.
     pub source: Source,
 }
 
@@ -114,6 +122,7 @@ pub struct Limits {
 }
 
 impl Limits {
+    /// Limits of `max_pixels` pixels and `max_bytes` bytes.
     pub fn new(max_pixels: u64, max_bytes: u64) -> Limits {
         Limits {
             max_pixels,
@@ -136,14 +145,17 @@ impl Limits {
 /// What a file's header says about its beauty image and the memory it takes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Footprint {
+    /// Width of the beauty image.
     pub width: usize,
+    /// Height of the beauty image.
     pub height: usize,
     /// 3 for RGB, 1 for gray.
     pub color_channels: usize,
+    /// Whether the beauty image has alpha.
     pub has_alpha: bool,
     /// Peak bytes [`read`] holds for the file (for an EXR every channel of every part as
     /// stored, for a PNG the decoded buffer, plus the float planes of the beauty image),
-    /// plus what [`write`] needs on top to write the same file back.
+    /// plus what [`write()`] needs on top to write the same file back.
     pub decoded_bytes: u64,
 }
 

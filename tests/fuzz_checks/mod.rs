@@ -16,9 +16,9 @@
 //! dependencies of awam itself) and std.
 #![allow(dead_code)]
 
-use awam::batch::{self, Item};
+use awam::cli::batch::{self, Item};
 use awam::io::{self, exr::SampleType, Decoded, Source};
-use awam::{Image, Method, Mode, Params, Transfer};
+use awam::{Image, Method, Params, Preset, Transfer};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -455,13 +455,13 @@ pub fn method_from(r: &mut Bytes) -> Method {
             } else {
                 Params::PAPER
             };
-            let mode = match r.u8() % 3 {
-                0 => base.mode,
-                1 => Mode::Adaptive,
-                _ => Mode::Paper,
+            let preset = match r.u8() % 3 {
+                0 => base.preset,
+                1 => Preset::Default,
+                _ => Preset::Paper,
             };
             Method::Awam(Params {
-                mode,
+                preset,
                 window: size(r, base.window),
                 threshold: real(r, base.threshold),
                 firefly_k: real(r, base.firefly_k),
@@ -556,7 +556,7 @@ fn run(method: &Method, img: &Image) -> Run {
                     .all(|&b| b == 0 || b == 255),
                 "a mask holds a value other than 0 and 255"
             );
-            assert_eq!((d.report.width, d.report.height), (img.width, img.height));
+            assert_eq!((d.summary.width, d.summary.height), (img.width, img.height));
             (d.image, Some((d.noisy_mask, d.firefly_mask)))
         }
         m => (

@@ -1,54 +1,12 @@
-//! The command line: the only module that knows about argv. Clap structs are converted
-//! once into [`Params`] and plain options; errors become exit codes here.
-//!
-//! Exit codes: 0 success, 1 a file could not be read or written, 2 usage error (bad flag
-//! or parameter, refused before any file is read), 130 interrupted.
+//! The command line's flags (clap), converted once into the library's [`Params`] and
+//! [`Method`]; nothing below the CLI sees a flag.
 
-use crate::io::{self, Format};
+use super::exit::usage;
+use crate::io;
 use crate::method::Method;
 use crate::params::{Params, Preset};
-use anyhow::anyhow;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use std::path::{Path, PathBuf};
-use std::process::ExitCode;
-
-/// Exit code for a usage error.
-pub const EXIT_USAGE: u8 = 2;
-/// Exit code when Ctrl-C (SIGINT) stopped the run; SIGTERM gives 143 and SIGHUP 129
-/// (128 + the signal's number, as shells report a process killed by it).
-pub const EXIT_INTERRUPTED: u8 = 130;
-
-/// The signals that stop awam cleanly: Ctrl-C, a scheduler's or `kill`'s SIGTERM (how
-/// Slurm, Deadline and others end a task at preemption or its time limit), a closed
-/// terminal's SIGHUP.
-const STOP_SIGNALS: [i32; 3] = [
-    signal_hook::consts::SIGINT,
-    signal_hook::consts::SIGTERM,
-    signal_hook::consts::SIGHUP,
-];
-
-/// On a stop signal: remove every temporary file being written (finished outputs stay),
-/// say so, and exit with 128 + the signal's number. A second signal while that runs does
-/// nothing more: the first one's exit follows.
-fn handle_signals() {
-    let Ok(mut signals) = signal_hook::iterator::Signals::new(STOP_SIGNALS) else {
-        return;
-    };
-    std::thread::spawn(move || {
-        if let Some(sig) = signals.forever().next() {
-            // Hold the lock of the temporary files until the process is gone: finished
-            // outputs stay, half-written ones are removed, and no new one can start.
-            let _pending = io::atomic::stop();
-            let name = match sig {
-                signal_hook::consts::SIGINT => "interrupted",
-                signal_hook::consts::SIGTERM => "terminated (SIGTERM)",
-                _ => "hung up (SIGHUP)",
-            };
-            eprintln!("awam: {name}; no partial file is left");
-            std::process::exit(128 + sig);
-        }
-    });
-}
+use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -106,14 +64,6 @@ pub struct DiffArgs {
     /// is refused before it is decoded; frames in a batch run side by side only while they fit.
     #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
     pub max_memory: Option<u64>,
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PresetArg {
-    /// The improved Monte Carlo denoiser (README: "How the default differs from the paper").
-    Default,
-    /// The paper's method read literally (docs/algorithm.md section 1).
-    Paper,
 }
 
 #[derive(Args, Debug)]
@@ -179,9 +129,10 @@ pub struct DenoiseArgs {
 /// The AWAM-MC parameters, shared by `denoise` and `eval`.
 #[derive(Args, Debug, Clone)]
 pub struct AwamArgs {
-    /// Parameter preset.
-    #[arg(long, value_enum, default_value = "default")]
-    pub preset: PresetArg,
+    /// Parameter preset: default (the Monte Carlo denoiser) or paper (the paper's method
+    /// read literally).
+    #[arg(long, value_name = "NAME", default_value = "default", value_parser = preset_parser())]
+    pub preset: Preset,
     /// m: window side, odd, 3 to 255 (paper: detection window; default: the window before growth).
     #[arg(long, value_name = "M")]
     pub window: Option<usize>,
@@ -291,7 +242,7 @@ pub struct EvalArgs {
     pub montage: Option<PathBuf>,
     /// The montage's crop, X,Y,W,H in pixels [default: the whole image].
     #[arg(long, value_name = "X,Y,W,H")]
-    pub crop: Option<crate::report::Crop>,
+    pub crop: Option<crate::eval::figures::Crop>,
     /// Montage magnification, 1 to 64 [default: 2 with --crop, else 1].
     #[arg(long, value_name = "N")]
     pub zoom: Option<usize>,
@@ -308,22 +259,17 @@ pub struct EvalArgs {
     pub threads: usize,
 }
 
-/// A mistake in how awam was called: reported with exit code 2.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct UsageError(pub String);
-
-pub(crate) fn usage(msg: impl Into<String>) -> anyhow::Error {
-    UsageError(msg.into()).into()
+/// `--preset`: the names of [`Preset::ALL`], parsed into the library's [`Preset`].
+fn preset_parser() -> impl clap::builder::TypedValueParser<Value = Preset> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(Preset::ALL.map(|p| PossibleValue::new(p.name())))
+        .map(|name| Preset::from_name(&name).expect("one of the possible values"))
 }
 
 impl AwamArgs {
     /// The preset with every given flag applied, validated.
     pub fn params(&self) -> anyhow::Result<Params> {
-        let mut p = Params::preset(match self.preset {
-            PresetArg::Default => Preset::Default,
-            PresetArg::Paper => Preset::Paper,
-        });
+        let mut p = self.preset.params();
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f { p.$f = v; } )* };
         }
@@ -447,9 +393,8 @@ impl DenoiseArgs {
     }
 }
 
-/// Entry point of the binary: parses argv, runs, prints errors, maps them to exit codes.
 /// The presets' values, for `awam denoise --help` (made from [`Params`], so it cannot go stale).
-pub fn preset_table() -> String {
+pub(crate) fn preset_table() -> String {
     let row = |name: &str, p: &Params| {
         format!(
             "  {name:8} --window {} --threshold {} --firefly-k {} --min-clean {} --max-window {} --beta {} --sigma-i {} --kappa {}\n",
@@ -466,50 +411,9 @@ pub fn preset_table() -> String {
 }
 
 /// The clap command with the help texts that are computed at run time.
-pub fn command() -> clap::Command {
+pub(crate) fn command() -> clap::Command {
     use clap::CommandFactory;
     Cli::command().mut_subcommand("denoise", |c| c.after_help(preset_table()))
-}
-
-pub fn main() -> ExitCode {
-    use clap::FromArgMatches;
-    let cli = match Cli::from_arg_matches(&command().get_matches()) {
-        Ok(cli) => cli,
-        Err(e) => e.exit(),
-    };
-    handle_signals();
-    match run(cli) {
-        Ok(code) => code,
-        Err(err) => {
-            eprintln!("awam: error: {err:#}");
-            ExitCode::from(exit_code(&err))
-        }
-    }
-}
-
-/// The exit code for an error: 2 for usage errors, 130 for interrupts, else 1.
-pub fn exit_code(err: &anyhow::Error) -> u8 {
-    if err.downcast_ref::<UsageError>().is_some() {
-        return EXIT_USAGE;
-    }
-    match err.downcast_ref::<crate::Error>() {
-        Some(e) if e.is_usage() => EXIT_USAGE,
-        Some(crate::Error::Interrupted) => EXIT_INTERRUPTED,
-        _ => 1,
-    }
-}
-
-/// Runs a parsed command line.
-pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
-    match cli.command {
-        Command::Denoise(args) => crate::cli_denoise::denoise(&args),
-        Command::Eval(args) => crate::cli_eval::eval(&args),
-        Command::Diff(args) => crate::cli_diff::diff(&args),
-    }
-}
-
-pub(crate) fn check_format(path: &Path) -> anyhow::Result<Format> {
-    Format::from_path(path).map_err(|e| usage(e.to_string()))
 }
 
 /// Parses a memory size: a byte count, or a number with K, M, G or T (powers of 1024;
@@ -551,109 +455,6 @@ pub fn parse_threads(text: &str) -> Result<usize, String> {
     }
 }
 
-/// The memory limit of a command: the flag's value, or what is available.
-pub(crate) fn memory_limit(flag: Option<u64>) -> u64 {
-    flag.unwrap_or_else(io::available_memory)
-}
-
-/// A JSON string literal.
-pub(crate) fn json_str(v: &str) -> String {
-    let mut s = String::from("\"");
-    for ch in v.chars() {
-        match ch {
-            '"' => s.push_str("\\\""),
-            '\\' => s.push_str("\\\\"),
-            c if (c as u32) < 0x20 => s.push_str(&format!("\\u{:04x}", c as u32)),
-            c => s.push(c),
-        }
-    }
-    s.push('"');
-    s
-}
-
-/// What a path refers to, for telling whether two paths are one file: the device and inode
-/// of a file that exists (so symlinks and hard links compare equal), else the absolute path
-/// with every existing ancestor resolved (symlinks and `..` included).
-#[derive(Clone, Debug, PartialEq, Eq, Hash)]
-pub(crate) enum FileId {
-    Inode(u64, u64),
-    Path(PathBuf),
-}
-
-impl FileId {
-    pub(crate) fn of(path: &Path) -> FileId {
-        // `missing/../file` names `file`, which may exist: try the resolved path too
-        let resolved = resolve(path);
-        FileId::inode(path)
-            .or_else(|| FileId::inode(&resolved))
-            .unwrap_or(FileId::Path(resolved))
-    }
-
-    #[cfg(unix)]
-    fn inode(path: &Path) -> Option<FileId> {
-        use std::os::unix::fs::MetadataExt;
-        let m = std::fs::metadata(path).ok()?;
-        Some(FileId::Inode(m.dev(), m.ino()))
-    }
-
-    #[cfg(not(unix))]
-    fn inode(_: &Path) -> Option<FileId> {
-        None
-    }
-}
-
-/// `path` made absolute, with its longest existing ancestor canonicalised and the rest
-/// normalised lexically (`.` dropped, `..` taking off the last component).
-pub(crate) fn resolve(path: &Path) -> PathBuf {
-    use std::path::Component;
-    let absolute = if path.is_absolute() {
-        path.to_path_buf()
-    } else {
-        std::env::current_dir().unwrap_or_default().join(path)
-    };
-    let mut base = absolute.as_path();
-    let mut rest = Vec::new();
-    let canonical = loop {
-        if let Ok(c) = base.canonicalize() {
-            break c;
-        }
-        match (base.parent(), base.components().next_back()) {
-            (Some(parent), Some(last)) => {
-                rest.push(last.as_os_str().to_owned());
-                base = parent;
-            }
-            // the root, which always exists unless the file system is gone
-            _ => break base.to_path_buf(),
-        }
-    };
-    let mut out = canonical;
-    for name in rest.iter().rev() {
-        for c in Path::new(name).components() {
-            match c {
-                Component::ParentDir => {
-                    out.pop();
-                }
-                Component::CurDir => {}
-                other => out.push(other.as_os_str()),
-            }
-        }
-    }
-    out
-}
-
-pub(crate) fn build_pool(threads: usize) -> anyhow::Result<()> {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build_global()
-        .or_else(|e| {
-            if threads == 0 {
-                Ok(())
-            } else {
-                Err(anyhow!("can't start {threads} threads: {e}"))
-            }
-        })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -668,12 +469,6 @@ mod tests {
         for bad in ["", "G", "-1G", "0", "1X", "1e400", "99999999T", "nan"] {
             assert!(parse_bytes(bad).is_err(), "{bad}");
         }
-    }
-
-    #[test]
-    fn json_strings_are_escaped() {
-        assert_eq!(json_str(r#"a "b" \c"#), r#""a \"b\" \\c""#);
-        assert_eq!(json_str("line\nnext\u{1}"), "\"line\\u000anext\\u0001\"");
     }
 
     #[test]

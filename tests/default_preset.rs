@@ -1,4 +1,4 @@
-//! The default mode's promises (issue 4), on the real fixtures and on synthetic images:
+//! The default preset's promises (issue 4), on the real fixtures and on synthetic images:
 //! fireflies removed, no halos, flat stays flat, no colour shift, exposure invariance, and
 //! the quality target against every tuned baseline.
 
@@ -86,9 +86,9 @@ fn inserted_fireflies_are_removed_in_every_fixture() {
                 100.0 * worst
             );
             assert!(
-                out.report.firefly_pixels >= spots.len() * 3 / 4,
+                out.summary.firefly_pixels >= spots.len() * 3 / 4,
                 "{name}: only {} fireflies reported",
-                out.report.firefly_pixels
+                out.summary.firefly_pixels
             );
         }
     }
@@ -249,7 +249,7 @@ fn exposure_invariance_on_a_real_frame() {
 }
 
 /// awam's scores in one row of `compare`, the best baseline PSNR and the lowest baseline MAE.
-fn awam_and_best_baseline(cells: &[awam::eval::Cell]) -> (awam::metrics::Scores, f64, f64) {
+fn awam_and_best_baseline(cells: &[awam::eval::Cell]) -> (awam::eval::metrics::Scores, f64, f64) {
     let awam = cells.iter().find(|c| c.method == "awam").unwrap().scores;
     let baselines = cells
         .iter()
@@ -267,7 +267,7 @@ fn awam_and_best_baseline(cells: &[awam::eval::Cell]) -> (awam::metrics::Scores,
 /// At the default parameters: PSNR above the best of the four baselines, each tuned over its
 /// grid (the grids of the README's OpenCV comparison), and a lower MAE, in every (scene, spp) cell, for EXR and
 /// PNG input, by at least issue 4's 1.0 dB; prints the whole table
-/// (`cargo test --test default_mode -- --nocapture`).
+/// (`cargo test --test default_preset -- --nocapture`).
 #[test]
 fn beats_every_tuned_baseline_in_every_cell() {
     const MARGIN_DB: f64 = 1.0;
@@ -299,7 +299,7 @@ fn beats_every_tuned_baseline_in_every_cell() {
 
 /// A render through a pixel filter wider than a pixel (`fixtures/cornell_gaussian`:
 /// Mitsuba's default Gaussian) has correlated noise and fireflies spread into blobs. The
-/// default mode must still beat every tuned baseline there (by any margin: issue 4's 1 dB
+/// default preset must still beat every tuned baseline there (by any margin: issue 4's 1 dB
 /// is for the box-filtered fixtures) and have the lowest MAE.
 #[test]
 fn wide_pixel_filter_render_beats_every_tuned_baseline() {
@@ -354,12 +354,8 @@ fn blob_fireflies_are_removed_in_the_wide_filter_fixture() {
             }
         }
     }
-    let base = awam::denoise::denoise(&input, &Params::DEFAULT)
-        .unwrap()
-        .image;
-    let out = awam::denoise::denoise(&with, &Params::DEFAULT)
-        .unwrap()
-        .image;
+    let base = awam::denoise(&input, &Params::DEFAULT).unwrap().image;
+    let out = awam::denoise(&with, &Params::DEFAULT).unwrap().image;
     let mut shares = Vec::new();
     for (s, &(x, y)) in spots.iter().enumerate() {
         let mut left = 0f64;
@@ -382,7 +378,7 @@ fn blob_fireflies_are_removed_in_the_wide_filter_fixture() {
     );
 }
 
-/// The default mode's output with every colour sample of each pixel of `spots` set to `v`.
+/// The default preset's output with every colour sample of each pixel of `spots` set to `v`.
 fn denoised_with(img: &Image, spots: &[(usize, usize)], v: f32) -> Image {
     let mut img = img.clone();
     let w = img.width;
@@ -401,7 +397,7 @@ fn denoised_with(img: &Image, spots: &[(usize, usize)], v: f32) -> Image {
 /// samples do not move. Before: 1e3 at one pixel of cornell 16 spp changed the whole frame.
 #[test]
 fn a_few_bright_samples_change_nothing_outside_their_neighbourhood() {
-    let radius = awam::adaptive::influence_radius(&Params::DEFAULT);
+    let radius = awam::bench::influence_radius(&Params::DEFAULT);
     assert_eq!(radius, 11);
     let mut rng = Rng(99);
     for (scene, name) in [

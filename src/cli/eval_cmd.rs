@@ -1,12 +1,15 @@
 //! `awam eval`: scoring and the paper's comparison table, with its pictures. Only the
-//! printing lives here; the work is in [`crate::eval`], [`crate::metrics`] and
-//! [`crate::report`].
+//! printing lives here; the work is in [`crate::eval`] (its metrics and figures).
 
-use crate::cli::{build_pool, check_format, json_str, usage, EvalArgs};
+use super::args::EvalArgs;
+use super::exit::usage;
+use super::files::check_format;
+use super::json::json_str;
+use super::resources::{build_pool, memory_limit};
+use crate::eval::figures::{psnr_chart, render_montage, Montage, Series};
 use crate::eval::{all_methods, compare, spp_of, Cell};
 use crate::io::{self, Format};
 use crate::method::{Method, NAMES};
-use crate::report::{psnr_chart, render_montage, Montage, Series};
 use anyhow::Context;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -60,7 +63,7 @@ fn name_of(p: &Path) -> String {
     )
 }
 
-pub fn eval(args: &EvalArgs) -> anyhow::Result<ExitCode> {
+pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
     let methods = methods(args)?;
     check_format(&args.reference)?;
     for i in &args.inputs {
@@ -86,10 +89,10 @@ pub fn eval(args: &EvalArgs) -> anyhow::Result<ExitCode> {
         return Err(usage("--crop goes with --montage"));
     }
     if let Some(z) = args.zoom {
-        if !(1..=crate::report::MAX_ZOOM).contains(&z) {
+        if !(1..=crate::eval::figures::MAX_ZOOM).contains(&z) {
             return Err(usage(format!(
                 "--zoom must be from 1 to {} (got {z})",
-                crate::report::MAX_ZOOM
+                crate::eval::figures::MAX_ZOOM
             )));
         }
     }
@@ -97,7 +100,7 @@ pub fn eval(args: &EvalArgs) -> anyhow::Result<ExitCode> {
 
     let limits = io::Limits {
         max_pixels: args.max_pixels,
-        max_bytes: crate::cli::memory_limit(args.max_memory),
+        max_bytes: memory_limit(args.max_memory),
     };
     let reference = io::read_with(&args.reference, &limits)
         .with_context(|| format!("can't read {}", args.reference.display()))?;
@@ -170,7 +173,7 @@ fn write_montage(
     reference: &crate::Image,
     args: &EvalArgs,
 ) -> anyhow::Result<()> {
-    let crop = args.crop.unwrap_or(crate::report::Crop {
+    let crop = args.crop.unwrap_or(crate::eval::figures::Crop {
         x: 0,
         y: 0,
         w: reference.width,

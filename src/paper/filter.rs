@@ -7,7 +7,7 @@
 //! empty `S` leaves the pixel at its `A1` value; otherwise it becomes the weighted power
 //! mean of `S` with spatial × photometric weights against the centre's `A1` value.
 
-use crate::aggregate::{log_weight, normalize_log_weights, power_mean};
+use super::aggregate::{log_weight, normalize_log_weights, power_mean};
 use crate::params::Params;
 use crate::stats::span;
 use rayon::prelude::*;

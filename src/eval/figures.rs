@@ -2,8 +2,8 @@
 //! as a PNG montage (one crop per spp level as rows; noisy input, each method and the
 //! reference as columns, labelled).
 
+use super::font::{draw_text, text_width};
 use crate::error::{Error, Result};
-use crate::font::{draw_text, text_width};
 use crate::image::{Image, Transfer};
 use std::fmt::Write as _;
 

@@ -3,12 +3,19 @@
 //! at its best PSNR (an oracle choice, as a fair reviewer would insist); AWAM-MC is never
 //! tuned per image.
 
+pub mod diff;
+#[cfg(feature = "cli")]
+pub(crate) mod figures;
+#[cfg(feature = "cli")]
+mod font;
+pub mod metrics;
+
 use crate::error::Result;
 use crate::image::Image;
 use crate::io::Decoded;
 use crate::method::Method;
-use crate::metrics::{score, Scores, Storage};
 use crate::params::Params;
+use metrics::{score, Scores, Storage};
 use std::path::Path;
 use std::time::Instant;
 
@@ -19,6 +26,7 @@ pub struct Cell {
     pub method: String,
     /// The parameters used (the best ones when tuned).
     pub params: String,
+    /// Its scores against the reference.
     pub scores: Scores,
     /// Wall-clock seconds of the denoising (0 for `noisy`).
     pub seconds: f64,

@@ -1,11 +1,15 @@
-//! `awam denoise`: one frame or a whole batch. Frames are expanded by [`crate::batch`],
+//! `awam denoise`: one frame or a whole batch. Frames are expanded by [`super::batch`],
 //! checked before any is read, and processed in parallel when they are small (several
 //! frames at once, each row-parallel) or one after another when they are large, all on one
 //! thread pool of `--threads` threads. A frame that fails is reported and the batch goes
 //! on; the exit code says whether any failed.
 
-use crate::batch::{self, Item};
-use crate::cli::{build_pool, check_format, json_str, usage, DenoiseArgs, FileId};
+use super::args::DenoiseArgs;
+use super::batch::{self, Item};
+use super::exit::usage;
+use super::files::{check_format, FileId};
+use super::json::json_str;
+use super::resources::build_pool;
 use crate::io::{self, Format};
 use crate::method::Method;
 use anyhow::Context;
@@ -32,7 +36,7 @@ struct Job {
 /// How a frame ended.
 enum Status {
     Done {
-        report: crate::Report,
+        report: crate::Summary,
         layout: String,
         seconds: f64,
         /// The memory the frame was estimated to need, in bytes.
@@ -227,7 +231,7 @@ fn finished(job: &Job, limits: &io::Limits) -> bool {
 /// the bilateral filter at 0.63 and 1.01 GB against 1.47 GB.
 fn working_planes(method: &Method) -> u64 {
     match method {
-        Method::Awam(p) if p.mode == crate::Mode::Adaptive => 5,
+        Method::Awam(p) if p.preset == crate::Preset::Default => 5,
         _ => 4,
     }
 }
@@ -292,7 +296,7 @@ fn run_job(
         return Status::Skipped;
     }
     let start = Instant::now();
-    let result = (|| -> anyhow::Result<(crate::Report, String, Vec<String>)> {
+    let result = (|| -> anyhow::Result<(crate::Summary, String, Vec<String>)> {
         let input = &job.item.input;
         let mut decoded = io::read_with(input, limits)
             .with_context(|| format!("can't read {}", input.display()))?;
@@ -300,7 +304,7 @@ fn run_job(
             Method::Awam(params) => crate::denoise(&decoded.image, params)?,
             baseline => {
                 let image = baseline.apply(&decoded.image)?;
-                let report = crate::Report {
+                let report = crate::Summary {
                     width: image.width,
                     height: image.height,
                     ..Default::default()
@@ -309,7 +313,7 @@ fn run_job(
                     image,
                     noisy_mask: Vec::new(),
                     firefly_mask: Vec::new(),
-                    report,
+                    summary: report,
                 }
             }
         };
@@ -342,7 +346,7 @@ fn run_job(
             .iter()
             .map(|s| s.to_string())
             .collect();
-        Ok((result.report, decoded.image.layout_name(), notes))
+        Ok((result.summary, decoded.image.layout_name(), notes))
     })();
     match result {
         Ok((report, layout, notes)) => Status::Done {
@@ -458,7 +462,7 @@ impl Reporter {
     }
 }
 
-pub fn denoise(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
+pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     // Everything about the call is checked before any frame is read.
     let method = args.method()?;
     if method.name() != "awam" && (args.mask.is_some() || args.firefly_mask.is_some()) {

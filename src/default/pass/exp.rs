@@ -1,17 +1,17 @@
-//! Branch-free approximations used by the default mode's hot loops, written so that the
-//! compiler can vectorise them and so that they give the same bits on every IEEE-754
-//! machine (plain f32 arithmetic, no library calls, no fused multiply-add).
+//! The photometric weight's `exp(−t)`, branch-free so that the filtering kernel's loop
+//! vectorises, and giving the same bits on every IEEE-754 machine (plain f32 arithmetic,
+//! no library calls, no fused multiply-add).
+
+/// Where [`exp_neg`] saturates.
+pub(crate) const SATURATION: f32 = 43.0;
 
 /// `exp(−t)` for `t ≥ 0` (larger `t` saturate at `exp(−43)` ≈ 2e-19, whose square is
 /// still a normal f32, so that sums of weights and squared weights never meet subnormal
 /// numbers, which cost a hundred cycles each on x86), relative error below 1e-5
 /// over the range (about 3e-6 from the polynomial, the rest from rounding `t·log₂e`).
 /// Negative `t` are treated as 0.
-/// Where [`exp_neg`] saturates.
-pub const SATURATION: f32 = 43.0;
-
 #[inline(always)]
-pub fn exp_neg(t: f32) -> f32 {
+pub(crate) fn exp_neg(t: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
     let t = t.clamp(0.0, SATURATION);

@@ -1,12 +1,16 @@
 //! `awam diff A B`: how two images differ, with bounds for golden-image checks in CI.
 
-use crate::cli::{check_format, usage, DiffArgs};
+use super::args::DiffArgs;
+use super::exit::usage;
+use super::files::check_format;
+use super::resources::memory_limit;
+use crate::eval::diff::{difference, false_colour};
 use crate::io::{self, Format};
-use crate::metrics::{difference, false_colour};
 use anyhow::Context;
 use std::process::ExitCode;
 
-pub fn diff(args: &DiffArgs) -> anyhow::Result<ExitCode> {
+/// Runs `awam diff`.
+pub(super) fn run(args: &DiffArgs) -> anyhow::Result<ExitCode> {
     check_format(&args.a)?;
     check_format(&args.b)?;
     for (flag, v) in [
@@ -37,7 +41,7 @@ pub fn diff(args: &DiffArgs) -> anyhow::Result<ExitCode> {
     }
     let limits = io::Limits {
         max_pixels: args.max_pixels,
-        max_bytes: crate::cli::memory_limit(args.max_memory),
+        max_bytes: memory_limit(args.max_memory),
     };
     let a = io::read_with(&args.a, &limits)
         .with_context(|| format!("can't read {}", args.a.display()))?;

@@ -1,0 +1,136 @@
+//! The `default` preset: AWAM-MC made a Monte Carlo denoiser (docs/algorithm.md section 3),
+//! one stage per file, run in order by [`run`]:
+//!
+//! 1. [`working`] (3.1): into the working space — linear light, ÷ a power-of-two exposure,
+//!    `z = √v` for detection and weights.
+//! 2. [`correlation`] (3.2): how much the renderer's pixel filter correlated the noise.
+//! 3. [`firefly`] (3.3): single and blob fireflies, graded, moved towards robust medians.
+//! 4. [`noise`] (3.4): the local noise level that scales every photometric weight.
+//! 5. [`pass`] (3.5): two filtering passes, a fixed 7×7 one whose result guides a second
+//!    whose window grows by the effective count of its neighbours.
+//! 6. [`working`] again: the second pass's result back to the input's values.
+//!
+//! [`planes`] and [`sort`] hold what several stages share.
+
+mod correlation;
+mod firefly;
+mod noise;
+mod pass;
+mod planes;
+mod sort;
+#[cfg(test)]
+mod testing;
+mod working;
+
+use crate::error::{Error, Result};
+use crate::image::Image;
+use crate::output::{Denoised, Summary};
+use crate::params::Params;
+use pass::PassInput;
+use planes::Padded;
+use working::Working;
+
+/// The first pass uses a fixed window of this side (or `--max-window`, if smaller); only
+/// the second grows. Against 5×5, 7×7 gains 0.02–0.12 dB in nine of the ten box-filtered
+/// fixture cells and 0.09–0.29 dB in every cell of a held-out scene.
+const FIRST_PASS_WINDOW: usize = 7;
+/// The first pass's guide is the box mean of `z` of this radius (3×3).
+const FIRST_GUIDE_RADIUS: usize = 1;
+
+/// Runs the default preset with `p` (already validated) on every colour channel of `input`
+/// (alpha untouched).
+pub(crate) fn run(input: &Image, p: &Params) -> Result<Denoised> {
+    let (w, h) = (input.width, input.height);
+    let nc = input.color.len();
+    if !(1..=4).contains(&nc) {
+        return Err(Error::Unsupported(format!(
+            "the default preset takes 1 to 4 colour channels, not {nc}"
+        )));
+    }
+    let pad = p.max_window / 2;
+    // 3.1: linear ÷ exposure, padded for the passes, and z = √ of it
+    let (space, entered) = Working::enter(input, pad, p.kappa);
+    let (mut linear, mut z) = (entered.linear, entered.z);
+    // 3.2: one number for the whole image
+    let rho = correlation::noise_correlation(&z, w, h);
+    // 3.3: a wide pixel filter spreads fireflies into blobs, so the blob test comes in with
+    // the correlation
+    let blob_weight = correlation::blob_weight(rho);
+    let firefly_k = p.firefly_k as f32;
+    let firefly_mask =
+        firefly::replace_fireflies(&mut linear, &mut z, w, h, firefly_k, blob_weight);
+    // 3.4: ... and damps the stride-one differences the noise level is measured by
+    let gain = correlation::noise_gain(rho);
+    let inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
+    // 3.1: the values the power mean aggregates, v^κ
+    let values = space.to_power(linear);
+    let input_pass = PassInput {
+        values: &values,
+        z: &z,
+        inv_sigma: &inv_sigma,
+        width: w,
+        height: h,
+    };
+    // 3.5, pass 1: fixed window, guided by the 3×3 mean of z; its result, back in z, is
+    // the guide of pass 2
+    let guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
+    let first = FIRST_PASS_WINDOW.min(p.max_window);
+    let mut second: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
+    let second_rows = second.iter_mut().map(Padded::rows_mut).collect();
+    pass::run(
+        &input_pass,
+        &guide,
+        first,
+        first,
+        p,
+        second_rows,
+        None,
+        |u| space.to_z(u),
+    )?;
+    drop(guide);
+    // 3.5, pass 2: the growing window; its result back to the input's values
+    let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; nc];
+    let mut noisy_mask = vec![0u8; w * h];
+    let out_rows = out
+        .iter_mut()
+        .map(|o| o.chunks_exact_mut(w).collect())
+        .collect();
+    let noisy = Some(&mut noisy_mask[..]);
+    let (window, max_window) = (p.window, p.max_window);
+    pass::run(
+        &input_pass,
+        &second,
+        window,
+        max_window,
+        p,
+        out_rows,
+        noisy,
+        |u| space.to_output(u),
+    )?;
+
+    let summary = Summary::from_masks(w, h, &noisy_mask, &firefly_mask, entered.counts);
+    let image = Image {
+        color: out,
+        ..input.clone_without_color()
+    };
+    Ok(Denoised {
+        image,
+        noisy_mask,
+        firefly_mask,
+        summary,
+    })
+}
+
+/// How far the change of one input sample can travel in the default preset (docs/algorithm.md 3.7), in pixels
+/// (Chebyshev distance), as long as the image-wide statistics (the exposure and the noise
+/// correlation, both made robust to a few samples) do not change: the firefly stage moves
+/// pixels up to 3 away (a blob centre 2 away moves its 3×3 core); the noise level reads
+/// second differences (1) averaged over 7×7 (3) of those, so up to 7; the first guide is a
+/// 3×3 mean (4); the first pass (window 7) reads guide and values 3 away and its centre's
+/// noise level, so its result moves up to max(7, 4 + 3) = 7; the second pass reads that
+/// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window).
+pub fn influence_radius(p: &Params) -> usize {
+    let noise = 3 + 1 + 3;
+    let first = (noise).max(4 + FIRST_PASS_WINDOW.min(p.max_window) / 2);
+    noise.max(first + p.max_window / 2)
+}

@@ -1,0 +1,59 @@
+//! [`filter_row`] built for each instruction set of [`Isa`], and the call that picks one:
+//! the crate's one `unsafe`.
+
+use super::kernel::{filter_row, PassPlanes};
+use crate::cpu::{Isa, AVX2_LANES, AVX512_LANES, BASE_LANES};
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn filter_row_avx2<const N: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N>,
+    y: usize,
+    out: &mut [&mut [f32]; N],
+    noisy: Option<&mut [u8]>,
+    finish: &F,
+) {
+    filter_row::<N, AVX2_LANES, F>(p, y, out, noisy, finish);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn filter_row_avx512<const N: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N>,
+    y: usize,
+    out: &mut [&mut [f32]; N],
+    noisy: Option<&mut [u8]>,
+    finish: &F,
+) {
+    filter_row::<N, AVX512_LANES, F>(p, y, out, noisy, finish);
+}
+
+/// [`filter_row`] built for `isa`.
+// The crate's one `unsafe`: calling a function built for an instruction set.
+#[allow(unsafe_code)]
+pub(crate) fn filter_row_on<const N: usize, F: Fn(f32) -> f32>(
+    isa: Isa,
+    p: &PassPlanes<N>,
+    y: usize,
+    out: &mut [&mut [f32]; N],
+    noisy: Option<&mut [u8]>,
+    finish: &F,
+) {
+    match isa {
+        Isa::Base => filter_row::<N, BASE_LANES, F>(p, y, out, noisy, finish),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => {
+            debug_assert!(std::arch::is_x86_feature_detected!("avx2"));
+            // SAFETY: `Isa::Avx2` is only made when the CPU reports AVX2 (`Isa::detect`,
+            // `Isa::all`), the one feature `filter_row_avx2` is built for.
+            unsafe { filter_row_avx2(p, y, out, noisy, finish) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => {
+            debug_assert!(std::arch::is_x86_feature_detected!("avx512f"));
+            // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the one
+            // feature `filter_row_avx512` is built for.
+            unsafe { filter_row_avx512(p, y, out, noisy, finish) }
+        }
+    }
+}

@@ -1,0 +1,239 @@
+//! The filtering kernel (docs/algorithm.md 3.5): one row of a pass, `L` centres at a time,
+//! in safe code generic over the group width `L`. The same operations run in the same
+//! order for every `L` (no fused multiply-add), so every width gives the same bits;
+//! [`super::dispatch`] builds it for each instruction set.
+
+use super::exp::exp_neg;
+
+/// A neighbour of a window: its place relative to the centre, in rows and columns and as
+/// an index offset in the padded planes, and its spatial weight β^(−d).
+#[derive(Clone, Copy)]
+pub(crate) struct Offset {
+    pub(crate) dy: isize,
+    pub(crate) dx: isize,
+    pub(crate) index: isize,
+    pub(crate) alpha: f32,
+}
+
+/// The rings of a window (Chebyshev distance 1, 2, …) for padded planes of `stride`.
+pub(crate) fn rings(max_radius: usize, beta: f64, stride: usize) -> Vec<Vec<Offset>> {
+    let ln_beta = beta.ln();
+    (1..=max_radius as isize)
+        .map(|r| {
+            let mut ring = Vec::new();
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    if dy.abs().max(dx.abs()) == r {
+                        let d = ((dy * dy + dx * dx) as f64).sqrt();
+                        ring.push(Offset {
+                            dy,
+                            dx,
+                            index: dy * stride as isize + dx,
+                            alpha: (-d * ln_beta).exp() as f32,
+                        });
+                    }
+                }
+            }
+            ring
+        })
+        .collect()
+}
+
+/// `L` consecutive samples of `s` from `i`.
+#[inline(always)]
+fn load<const L: usize>(s: &[f32], i: usize) -> [f32; L] {
+    s[i..i + L].try_into().expect("L samples")
+}
+
+/// Up to `L` samples of `s` from `i` (`n` of them), the rest 0.
+#[inline(always)]
+fn load_part<const L: usize>(s: &[f32], i: usize, n: usize) -> [f32; L] {
+    if n == L {
+        load(s, i)
+    } else {
+        std::array::from_fn(|k| if k < n { s[i + k] } else { 0.0 })
+    }
+}
+
+/// The running sums of one group of pixels.
+struct Sums<const N: usize, const L: usize> {
+    w: [f32; L],
+    w2: [f32; L],
+    acc: [[f32; L]; N],
+}
+
+/// One group of `L` centres of a row and what every offset is compared with.
+struct Centre<'a, const N: usize, const L: usize> {
+    /// Guide values of the centres.
+    g: [[f32; L]; N],
+    /// 1 / (σ_I · noise) of the centres.
+    inv_sigma: [f32; L],
+    /// 1 while a centre's window still grows, else 0.
+    active: [f32; L],
+    /// Column and row of the first centre.
+    x: usize,
+    y: usize,
+    /// Index of the first centre in the padded planes.
+    index: usize,
+    planes: &'a PassPlanes<'a, N>,
+}
+
+impl<const N: usize, const L: usize> Centre<'_, N, L> {
+    /// Adds the offsets of one ring: `BORDER` drops neighbours outside the image, `GROW`
+    /// the centres that have stopped growing; `SQUARES` sums the squared weights (needed
+    /// only while a later ring may still be refused).
+    // Lane loops index several arrays in step: that is the shape the compiler vectorises.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn ring<const BORDER: bool, const GROW: bool, const SQUARES: bool>(
+        &self,
+        ring: &[Offset],
+        s: &mut Sums<N, L>,
+    ) {
+        let p = self.planes;
+        for o in ring {
+            let j = self.index.wrapping_add_signed(o.index);
+            let gn: [[f32; L]; N] = std::array::from_fn(|c| load(p.guide[c], j));
+            let pn: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], j));
+            let valid: [f32; L] = if BORDER {
+                let ny = self.y as isize + o.dy;
+                let row_in = ny >= 0 && ny < p.height as isize;
+                let nx = self.x as isize + o.dx;
+                std::array::from_fn(|k| {
+                    let col = nx + k as isize;
+                    f32::from(u8::from(row_in && col >= 0 && col < p.width as isize))
+                })
+            } else {
+                [1.0; L]
+            };
+            for k in 0..L {
+                let mut d = 0f32;
+                for c in 0..N {
+                    d += (gn[c][k] - self.g[c][k]).abs();
+                }
+                let mut w = o.alpha * exp_neg(d * self.inv_sigma[k]);
+                if BORDER {
+                    w *= valid[k];
+                }
+                if GROW {
+                    w *= self.active[k];
+                }
+                s.w[k] += w;
+                if SQUARES {
+                    s.w2[k] += w * w;
+                }
+                for c in 0..N {
+                    s.acc[c][k] += w * pn[c][k];
+                }
+            }
+        }
+    }
+}
+
+/// The planes and settings one pass reads.
+pub(crate) struct PassPlanes<'a, const N: usize> {
+    /// The guide, padded like the values.
+    pub(crate) guide: [&'a [f32]; N],
+    pub(crate) values: [&'a [f32]; N],
+    pub(crate) z: [&'a [f32]; N],
+    pub(crate) inv_sigma: &'a [f32],
+    pub(crate) rings: Vec<Vec<Offset>>,
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    pub(crate) pad: usize,
+    pub(crate) stride: usize,
+    /// Rings always taken (the initial window's radius).
+    pub(crate) r0: usize,
+    pub(crate) n_eff: f32,
+    pub(crate) inv_t: f32,
+}
+
+/// Filters row `y` into `out` (one row per plane; each value `finish`ed) and writes
+/// 255 into `noisy` where the centre's own weight is below 0.5, `L` pixels at a time.
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+pub(crate) fn filter_row<const N: usize, const L: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N>,
+    y: usize,
+    out: &mut [&mut [f32]; N],
+    mut noisy: Option<&mut [u8]>,
+    finish: &F,
+) {
+    let (width, height, pad, stride) = (p.width, p.height, p.pad, p.stride);
+    let radius = p.rings.len();
+    let rows_inside = y >= radius && y + radius < height;
+    for x in (0..width).step_by(L) {
+        let n = L.min(width - x);
+        let i = y * width + x;
+        let inside = rows_inside && x >= radius && x + L + radius <= width;
+        let index = (y + pad) * stride + x + pad;
+        let g: [[f32; L]; N] = std::array::from_fn(|c| load(p.guide[c], index));
+        let inv_sigma = load_part(p.inv_sigma, i, n);
+        // the centre, with its own membership in "clean"
+        let mut s = Sums::<N, L> {
+            w: [0.0; L],
+            w2: [0.0; L],
+            acc: [[0.0; L]; N],
+        };
+        let zc: [[f32; L]; N] = std::array::from_fn(|c| load_part(p.z[c], i, n));
+        let pc: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], index));
+        for k in 0..L {
+            let mut d = 0f32;
+            for c in 0..N {
+                d += (zc[c][k] - g[c][k]).abs();
+            }
+            let w = exp_neg(d * inv_sigma[k] * p.inv_t);
+            s.w[k] = w;
+            s.w2[k] = w * w;
+            for c in 0..N {
+                s.acc[c][k] = w * pc[c][k];
+            }
+        }
+        if let Some(noisy) = noisy.as_deref_mut() {
+            for (k, m) in noisy[x..x + n].iter_mut().enumerate() {
+                *m = if s.w[k] < 0.5 { 255 } else { 0 };
+            }
+        }
+        let mut centre = Centre {
+            g,
+            inv_sigma,
+            active: [1.0; L],
+            x,
+            y,
+            index,
+            planes: p,
+        };
+        for (ri, ring) in p.rings.iter().enumerate() {
+            let growing = ri + 1 > p.r0;
+            if growing {
+                // grow only where the effective count is still too small
+                for k in 0..L {
+                    let grow = centre.active[k] > 0.0 && s.w[k] * s.w[k] < p.n_eff * s.w2[k];
+                    centre.active[k] = if grow { 1.0 } else { 0.0 };
+                }
+                if centre.active[..n].iter().all(|&a| a == 0.0) {
+                    break;
+                }
+            }
+            // the activity mask matters only once some centre of the group has stopped
+            let masked = growing && centre.active[..n].contains(&0.0);
+            // squared weights count only if the effective count is checked after this ring
+            let squares = ri + 1 < p.rings.len() && p.rings.len() > p.r0;
+            match (inside, masked, squares) {
+                (true, false, false) => centre.ring::<false, false, false>(ring, &mut s),
+                (true, false, true) => centre.ring::<false, false, true>(ring, &mut s),
+                (true, true, false) => centre.ring::<false, true, false>(ring, &mut s),
+                (true, true, true) => centre.ring::<false, true, true>(ring, &mut s),
+                (false, false, false) => centre.ring::<true, false, false>(ring, &mut s),
+                (false, false, true) => centre.ring::<true, false, true>(ring, &mut s),
+                (false, true, false) => centre.ring::<true, true, false>(ring, &mut s),
+                (false, true, true) => centre.ring::<true, true, true>(ring, &mut s),
+            }
+        }
+        for (c, o) in out.iter_mut().enumerate() {
+            for (k, o) in o[x..x + n].iter_mut().enumerate() {
+                *o = finish(s.acc[c][k] / s.w[k]);
+            }
+        }
+    }
+}

@@ -1,0 +1,124 @@
+//! One filtering pass of the default preset (docs/algorithm.md 3.5) over a whole image:
+//! the window geometry, the per-row work handed to rayon, and the kernel of
+//! [`kernel::filter_row`] run on the widest instruction set the CPU has.
+
+mod dispatch;
+mod exp;
+mod kernel;
+#[cfg(test)]
+mod tests;
+
+use super::planes::Padded;
+use crate::cpu::Isa;
+use crate::error::Result;
+use crate::params::Params;
+use dispatch::filter_row_on;
+use kernel::{rings, PassPlanes};
+use rayon::prelude::*;
+
+/// What a filtering pass needs besides its guide.
+pub(crate) struct PassInput<'a> {
+    /// κ-transformed values (linear values for κ = 1), padded by the largest radius.
+    pub(crate) values: &'a [Padded],
+    /// The compressed values of the centres, for the centre's own membership.
+    pub(crate) z: &'a [Vec<f32>],
+    /// 1 / (σ_I · local noise level) per pixel.
+    pub(crate) inv_sigma: &'a [f32],
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+}
+
+/// One filtering pass (the paper's steps 4–5 made fuzzy): every pixel becomes the weighted
+/// mean of its window, with spatial weight β^(−d), photometric weight
+/// exp(−(L1 guide distance) / (σ_I · noise)), and the centre's own weight
+/// exp(−(L1 distance of its z to the guide) / (T · σ_I · noise)). The window starts at
+/// `window` and grows ring by ring while (Σw)²/Σw² < `n_eff`, up to `max_window`.
+/// Writes `finish` of each result into `out` (per plane, its rows) and, if given, the
+/// noisy mask (centre weight below 0.5).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run<F: Fn(f32) -> f32 + Sync>(
+    input: &PassInput,
+    guide: &[Padded],
+    window: usize,
+    max_window: usize,
+    p: &Params,
+    out: Vec<Vec<&mut [f32]>>,
+    noisy: Option<&mut [u8]>,
+    finish: F,
+) -> Result<()> {
+    let isa = Isa::detect();
+    match guide.len() {
+        1 => pass_n::<1, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
+        2 => pass_n::<2, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
+        3 => pass_n::<3, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
+        4 => pass_n::<4, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
+        n => {
+            return Err(crate::Error::Unsupported(format!(
+                "the default preset takes 1 to 4 colour channels, not {n}"
+            )))
+        }
+    }
+    Ok(())
+}
+
+/// One row of every output plane, and of the noisy mask if there is one.
+type OutputRow<'a, const N: usize> = ([&'a mut [f32]; N], Option<&'a mut [u8]>);
+
+#[allow(clippy::too_many_arguments)]
+fn pass_n<const N: usize, F: Fn(f32) -> f32 + Sync>(
+    isa: Isa,
+    input: &PassInput,
+    guide: &[Padded],
+    window: usize,
+    max_window: usize,
+    p: &Params,
+    out: Vec<Vec<&mut [f32]>>,
+    noisy: Option<&mut [u8]>,
+    finish: F,
+) {
+    let (width, height) = (input.width, input.height);
+    let (pad, stride) = (guide[0].pad, guide[0].stride);
+    let radius = max_window / 2;
+    debug_assert!(radius <= pad);
+    debug_assert!(input
+        .values
+        .iter()
+        .all(|v| v.stride == stride && v.pad == pad));
+    let planes = PassPlanes::<N> {
+        guide: std::array::from_fn(|c| guide[c].data.as_slice()),
+        values: std::array::from_fn(|c| input.values[c].data.as_slice()),
+        z: std::array::from_fn(|c| input.z[c].as_slice()),
+        inv_sigma: input.inv_sigma,
+        rings: rings(radius, p.beta, stride),
+        width,
+        height,
+        pad,
+        stride,
+        r0: window / 2,
+        n_eff: p.min_clean as f32,
+        // T = 0 (also written −0) never trusts the centre: 1/T is the largest finite
+        // factor, not ∞, so that a zero distance gives weight 1 rather than 0 · ∞
+        inv_t: if p.threshold > 0.0 {
+            (1.0 / p.threshold).min(f64::from(f32::MAX)) as f32
+        } else {
+            f32::MAX
+        },
+    };
+    // One entry per row: that row of every output plane and of the noisy mask.
+    let mut planes_rows: Vec<std::vec::IntoIter<&mut [f32]>> =
+        out.into_iter().map(Vec::into_iter).collect();
+    let mut noisy_rows = noisy.map(|m| m.chunks_exact_mut(width));
+    let rows: Vec<OutputRow<N>> = (0..height)
+        .map(|_| {
+            (
+                std::array::from_fn(|c| planes_rows[c].next().expect("one row per plane")),
+                noisy_rows.as_mut().and_then(Iterator::next),
+            )
+        })
+        .collect();
+    rows.into_par_iter()
+        .enumerate()
+        .for_each(|(y, (mut orow, noisy))| {
+            filter_row_on(isa, &planes, y, &mut orow, noisy, &finish);
+        });
+}

@@ -1,0 +1,225 @@
+//! The working space of the default preset (docs/algorithm.md 3.1): the transforms into it,
+//! and their inverses, together.
+//!
+//! Forward, in this order: the input's values to linear light (PNG through the sRGB curve;
+//! non-finite and negative EXR samples cleaned), ÷ the exposure scale `s` (a power of two,
+//! so exact), held at [`VALUE_MAX`]; then `z = √v` for detection and weights, and `v^κ` for
+//! the power mean. Back: a pass's power mean `u` becomes `√(u^(1/κ))` for the next guide
+//! ([`Working::to_z`]), or `u^(1/κ) · s` through the sRGB curve for the output
+//! ([`Working::to_output`]).
+
+use super::planes::Padded;
+use crate::color::{linear_to_srgb, srgb_to_linear};
+use crate::image::{Image, Transfer};
+use crate::sanitize::{is_clean, sanitize, Counts};
+use rayon::prelude::*;
+
+/// The window side over which a non-finite sample is replaced by the median of the finite
+/// ones (the paper preset's default window).
+const SANITIZE_WINDOW: usize = 3;
+
+/// The working space of one image.
+pub(crate) struct Working {
+    /// The exposure scale: linear values are divided by it.
+    scale: f32,
+    /// The power mean's exponent κ.
+    kappa: f64,
+    /// Whether the input (and so the output) is sRGB-encoded on the 0–255 scale.
+    srgb: bool,
+}
+
+/// An image in working space.
+pub(crate) struct Entered {
+    /// The linear values ÷ the exposure scale, padded for the filtering passes.
+    pub(crate) linear: Vec<Padded>,
+    /// `z = √v` of the same values, unpadded.
+    pub(crate) z: Vec<Vec<f32>>,
+    /// What input hygiene cleaned.
+    pub(crate) counts: Counts,
+}
+
+impl Working {
+    /// Takes `input` into the working space, its planes padded by `pad` (`κ` kept for
+    /// [`Working::to_power`] and the inverses).
+    pub(crate) fn enter(input: &Image, pad: usize, kappa: f64) -> (Working, Entered) {
+        let (w, h) = (input.width, input.height);
+        let n = w * h;
+        // Linear values (PNG decoded, which can hold neither NaN nor negatives; EXR
+        // cleaned), padded for the passes.
+        let mut counts = Counts::default();
+        let mut lin: Vec<Padded> = input
+            .color
+            .iter()
+            .map(|plane| {
+                let mut clean = Vec::new();
+                let plane = if is_clean(plane) {
+                    plane
+                } else {
+                    clean.resize(n, 0f32);
+                    counts += sanitize(plane, w, h, SANITIZE_WINDOW, &mut clean);
+                    &clean
+                };
+                match input.transfer {
+                    Transfer::Srgb255 => {
+                        Padded::map(plane, w, h, pad, |v| srgb_to_linear(v / 255.0))
+                    }
+                    Transfer::Linear => Padded::map(plane, w, h, pad, |v| v),
+                }
+            })
+            .collect();
+        // Exposure: a power of two, so that the division is exact and 2^k·input gives the
+        // same work bit for bit.
+        let s = exposure_scale(&lin);
+        let mut z: Vec<Vec<f32>> = Vec::with_capacity(lin.len());
+        for plane in lin.iter_mut() {
+            let mut zp = vec![0f32; n];
+            plane
+                .rows_mut()
+                .into_par_iter()
+                .zip(zp.par_chunks_exact_mut(w))
+                .for_each(|(v, z)| {
+                    for (v, z) in v.iter_mut().zip(z) {
+                        *v = (*v / s).min(VALUE_MAX);
+                        *z = v.sqrt();
+                    }
+                });
+            z.push(zp);
+        }
+        let space = Working {
+            scale: s,
+            kappa,
+            srgb: input.transfer == Transfer::Srgb255,
+        };
+        let entered = Entered {
+            linear: lin,
+            z,
+            counts,
+        };
+        (space, entered)
+    }
+
+    /// The values the power mean aggregates: `v^κ` of the linear planes, in place.
+    pub(crate) fn to_power(&self, mut planes: Vec<Padded>) -> Vec<Padded> {
+        let kappa = self.kappa;
+        if kappa != 1.0 {
+            for plane in planes.iter_mut() {
+                plane
+                    .rows_mut()
+                    .into_par_iter()
+                    .for_each(|r| r.iter_mut().for_each(|v| *v = to_power(*v, kappa)));
+            }
+        }
+        planes
+    }
+
+    /// A power mean back to `z`: the first pass's result as the second pass's guide.
+    #[inline(always)]
+    pub(crate) fn to_z(&self, u: f32) -> f32 {
+        from_power(u, self.kappa).max(0.0).sqrt()
+    }
+
+    /// A power mean back to the input's values: linear, × the exposure scale, through the
+    /// sRGB curve for sRGB input.
+    #[inline(always)]
+    pub(crate) fn to_output(&self, u: f32) -> f32 {
+        // a weighted mean of samples ≤ f32::MAX: only rounding can take it past that
+        let v = from_power(u, self.kappa) * self.scale;
+        let v = if v > f32::MAX { f32::MAX } else { v };
+        if self.srgb {
+            255.0 * linear_to_srgb(v)
+        } else {
+            v
+        }
+    }
+}
+
+/// The exposure: the power of two nearest below the median of the positive samples of all
+/// colour planes (1 if there are none), that is 2^e for the f32 exponent e of the median.
+///
+/// It needs only the median's exponent, so it is read off a histogram of the 256 possible
+/// exponent fields: O(n), exact, independent of the thread count (integer counts), and
+/// scaling every sample by 2^k shifts every sample's exponent, and so the result, by k. A
+/// rank statistic, it cannot be moved by the magnitude of a few samples: changing a handful
+/// of samples shifts the median's rank by a handful, which changes the exponent only if the
+/// median lies within that many ranks of a power of two. (The mean it replaces was moved
+/// to any power of two by a single sample.) Clamped to 2^±120.
+pub(crate) fn exposure_scale(planes: &[Padded]) -> f32 {
+    let hist = planes
+        .iter()
+        .flat_map(|p| p.rows())
+        .collect::<Vec<&[f32]>>()
+        .into_par_iter()
+        .fold(
+            || [0u64; 256],
+            |mut h, row| {
+                for &v in row {
+                    if v > 0.0 {
+                        h[(v.to_bits() >> 23) as usize & 0xff] += 1;
+                    }
+                }
+                h
+            },
+        )
+        .reduce(
+            || [0u64; 256],
+            |mut a, b| {
+                a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
+                a
+            },
+        );
+    let n: u64 = hist.iter().sum();
+    if n == 0 {
+        return 1.0;
+    }
+    // the bucket of the lower median, rank (n − 1) / 2 from 0
+    let rank = (n - 1) / 2;
+    let mut seen = 0;
+    let mut bucket = 0;
+    for (b, &count) in hist.iter().enumerate() {
+        seen += count;
+        if seen > rank {
+            bucket = b;
+            break;
+        }
+    }
+    // biased exponent b is 2^(b − 127); subnormals (b = 0) lie below 2^−126
+    let e = (bucket as i32 - 127).clamp(-120, 120);
+    2f32.powi(e)
+}
+
+/// Values are divided by the exposure and then held at most at this, 2^110, so that the
+/// sums over a 255×255 window (below 2^126) and the squared differences of z = √v in the
+/// noise estimate (below 2^112) stay finite f32: a sample 10^33 times the image's median
+/// level is treated as that bright.
+pub(crate) const VALUE_MAX: f32 = 1.298_074_2e33;
+
+/// |κ| below this is taken as the geometric mean (κ → 0): in f32, `u^(1/κ)` multiplies the
+/// relative rounding error of `u = v^κ` by 1/κ, which is past 1% below 1e-5.
+const KAPPA_ZERO: f64 = 1e-3;
+
+/// `v^κ` (ln v for κ = 0), with the paper's clamping, for aggregation as a power mean;
+/// held within [0, VALUE_MAX] so that the window sums stay finite.
+pub(crate) fn to_power(v: f32, kappa: f64) -> f32 {
+    if kappa == 1.0 {
+        v
+    } else if kappa.abs() < KAPPA_ZERO {
+        v.max(1e-6).ln()
+    } else if kappa < 0.0 {
+        v.max(1e-6).powf(kappa as f32).min(VALUE_MAX)
+    } else {
+        v.max(0.0).powf(kappa as f32).min(VALUE_MAX)
+    }
+}
+
+/// Inverse of [`to_power`], held within [0, VALUE_MAX] (the range of the values the mean
+/// is taken of: a κ < 0 mean of values so large that their powers all underflowed to 0
+/// is ∞ before the hold).
+pub(crate) fn from_power(v: f32, kappa: f64) -> f32 {
+    if kappa == 1.0 {
+        v
+    } else if kappa.abs() < KAPPA_ZERO {
+        v.exp().min(VALUE_MAX)
+    } else {
+        v.max(0.0).powf((1.0 / kappa) as f32).min(VALUE_MAX)
+    }
+}

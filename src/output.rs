@@ -1,0 +1,74 @@
+//! What a run gives back, whichever preset ran: the image, its masks and a [`Summary`].
+
+use crate::image::Image;
+use crate::sanitize::Counts;
+
+/// What a run found, for the summary line and for scripts.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Summary {
+    /// Width of the image.
+    pub width: usize,
+    /// Height of the image.
+    pub height: usize,
+    /// Pixels where at least one channel was flagged noisy.
+    pub noisy_pixels: usize,
+    /// Pixels where at least one channel was a firefly.
+    pub firefly_pixels: usize,
+    /// Samples (pixel × channel) that were NaN or ±Inf.
+    pub non_finite: usize,
+    /// Finite samples below 0.
+    pub negative: usize,
+}
+
+impl Summary {
+    /// The summary of a run from its 0/255 masks and the hygiene counts.
+    pub(crate) fn from_masks(
+        width: usize,
+        height: usize,
+        noisy_mask: &[u8],
+        firefly_mask: &[u8],
+        counts: Counts,
+    ) -> Summary {
+        let count = |m: &[u8]| m.iter().filter(|&&b| b != 0).count();
+        Summary {
+            width,
+            height,
+            noisy_pixels: count(noisy_mask),
+            firefly_pixels: count(firefly_mask),
+            non_finite: counts.non_finite,
+            negative: counts.negative,
+        }
+    }
+
+    /// Share of noisy pixels, in percent.
+    pub fn noisy_percent(&self) -> f64 {
+        let n = self.width * self.height;
+        if n == 0 {
+            0.0
+        } else {
+            100.0 * self.noisy_pixels as f64 / n as f64
+        }
+    }
+}
+
+/// The output of [`crate::denoise`].
+#[derive(Clone, Debug)]
+pub struct Denoised {
+    /// The denoised image: the input's layout, transfer and alpha.
+    pub image: Image,
+    /// 255 where any channel was noisy, else 0; row-major, one byte per pixel.
+    pub noisy_mask: Vec<u8>,
+    /// 255 where any channel was a firefly, else 0.
+    pub firefly_mask: Vec<u8>,
+    /// What the run found.
+    pub summary: Summary,
+}
+
+/// Sets `acc` to 255 wherever `channel` is non-zero: the per-pixel union of per-channel masks.
+pub(crate) fn merge_mask(acc: &mut [u8], channel: &[u8]) {
+    for (a, &c) in acc.iter_mut().zip(channel) {
+        if c != 0 {
+            *a = 255;
+        }
+    }
+}
