@@ -31,6 +31,7 @@ mod cpu;
 mod default;
 mod error;
 pub mod eval;
+mod guides;
 mod image;
 pub mod io;
 mod method;
@@ -48,6 +49,7 @@ pub mod cli;
 pub mod bench;
 
 pub use crate::error::{Error, Result};
+pub use crate::guides::Guides;
 pub use crate::image::{Image, Transfer};
 pub use crate::method::Method;
 pub use crate::output::{Denoised, Summary};
@@ -61,9 +63,17 @@ pub use crate::params::{Params, Preset};
 /// The output is the same, bit for bit, for any number of rayon threads and on every
 /// instruction set.
 pub fn denoise(input: &Image, params: &Params) -> Result<Denoised> {
+    denoise_guided(input, &Guides::NONE, params)
+}
+
+/// [`denoise`] guided by a renderer's feature buffers ([`Guides`]: albedo, normals), which
+/// the default preset uses where they help; the paper preset's method has none and ignores
+/// them. Fails also when a guide's size differs from the image's.
+pub fn denoise_guided(input: &Image, guides: &Guides, params: &Params) -> Result<Denoised> {
     params.validate()?;
+    guides.check(input.width, input.height)?;
     match params.preset {
         Preset::Paper => paper::run(input, params),
-        Preset::Default => default::run(input, params),
+        Preset::Default => default::run(input, guides, params),
     }
 }

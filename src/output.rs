@@ -18,6 +18,8 @@ pub struct Summary {
     pub non_finite: usize,
     /// Finite samples below 0.
     pub negative: usize,
+    /// Albedo samples outside [0, 1], clamped ([`crate::Guides`]).
+    pub albedo_clamped: usize,
 }
 
 impl Summary {
@@ -37,6 +39,7 @@ impl Summary {
             firefly_pixels: count(firefly_mask),
             non_finite: counts.non_finite,
             negative: counts.negative,
+            albedo_clamped: 0,
         }
     }
 

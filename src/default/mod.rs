@@ -23,6 +23,7 @@ mod testing;
 mod working;
 
 use crate::error::{Error, Result};
+use crate::guides::Guides;
 use crate::image::Image;
 use crate::output::{Denoised, Summary};
 use crate::params::Params;
@@ -39,7 +40,8 @@ const FIRST_GUIDE_RADIUS: usize = 1;
 
 /// Runs the default preset with `p` (already validated) on every colour channel of `input`
 /// (alpha untouched).
-pub(crate) fn run(input: &Image, p: &Params) -> Result<Denoised> {
+pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised> {
+    let _ = guides; // not used yet: the guided weights are being built
     let (w, h) = (input.width, input.height);
     let nc = input.color.len();
     if !(1..=4).contains(&nc) {
