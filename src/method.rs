@@ -4,6 +4,7 @@
 use crate::baselines::{bilateral, gaussian, median, nlmeans};
 use crate::color::{linear_to_srgb, srgb_to_linear};
 use crate::error::{Error, Result};
+use crate::guides::Guides;
 use crate::image::{Image, Transfer};
 use crate::params::{show, Params};
 
@@ -199,9 +200,15 @@ impl Method {
     /// sRGB-encoded 0–255 values an 8-bit frame would hold (see `src/baselines/`), so on
     /// EXR input they clip values above 1, as they do in OpenCV. Alpha is never filtered.
     pub fn apply(&self, input: &Image) -> Result<Image> {
+        self.apply_guided(input, &Guides::NONE)
+    }
+
+    /// [`Method::apply`] with a renderer's feature buffers: AWAM-MC goes through
+    /// [`crate::denoise_guided`]; the baselines have no use for them.
+    pub fn apply_guided(&self, input: &Image, guides: &Guides) -> Result<Image> {
         self.validate()?;
         if let Method::Awam(p) = self {
-            return Ok(crate::denoise(input, p)?.image);
+            return Ok(crate::denoise_guided(input, guides, p)?.image);
         }
         let (w, h) = (input.width, input.height);
         // The 0-255 values an 8-bit frame can hold: out-of-range samples clipped, NaN as 0

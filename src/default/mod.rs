@@ -13,6 +13,7 @@
 //! [`planes`] and [`sort`] hold what several stages share.
 
 mod correlation;
+mod features;
 mod firefly;
 mod noise;
 mod pass;
@@ -27,6 +28,7 @@ use crate::guides::Guides;
 use crate::image::Image;
 use crate::output::{Denoised, Summary};
 use crate::params::Params;
+use features::Features;
 use pass::PassInput;
 use planes::Padded;
 use working::Working;
@@ -41,7 +43,6 @@ const FIRST_GUIDE_RADIUS: usize = 1;
 /// Runs the default preset with `p` (already validated) on every colour channel of `input`
 /// (alpha untouched).
 pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised> {
-    let _ = guides; // not used yet: the guided weights are being built
     let (w, h) = (input.width, input.height);
     let nc = input.color.len();
     if !(1..=4).contains(&nc) {
@@ -57,19 +58,25 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     let rho = correlation::noise_correlation(&z, w, h);
     // 3.3: a wide pixel filter spreads fireflies into blobs, so the blob test comes in with
     // the correlation
-    let blob_weight = correlation::blob_weight(rho);
-    let firefly_k = p.firefly_k as f32;
-    let firefly_mask =
-        firefly::replace_fireflies(&mut linear, &mut z, w, h, firefly_k, blob_weight);
+    let (k, blobs) = (p.firefly_k as f32, correlation::blob_weight(rho));
+    let firefly_mask = firefly::replace_fireflies(&mut linear, &mut z, w, h, k, blobs);
     // 3.4: ... and damps the stride-one differences the noise level is measured by
     let gain = correlation::noise_gain(rho);
     let inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
+    // 4: the render passes as feature planes of both passes, scaled by the noise
+    let features = if guides.is_empty() {
+        Features::none()
+    } else {
+        let noise = features::median_noise(&inv_sigma, p.sigma_i as f32);
+        Features::new(guides, (w, h), pad, noise)
+    };
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
     let input_pass = PassInput {
         values: &values,
         z: &z,
         inv_sigma: &inv_sigma,
+        features: &features.planes,
         width: w,
         height: h,
     };
@@ -78,39 +85,25 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     let guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
     let first = FIRST_PASS_WINDOW.min(p.max_window);
     let mut second: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
-    let second_rows = second.iter_mut().map(Padded::rows_mut).collect();
-    pass::run(
-        &input_pass,
-        &guide,
-        first,
-        first,
-        p,
-        second_rows,
-        None,
-        |u| space.to_z(u),
-    )?;
+    let rows = second.iter_mut().map(Padded::rows_mut).collect();
+    pass::run(&input_pass, &guide, (first, first), p, rows, None, |u| {
+        space.to_z(u)
+    })?;
     drop(guide);
     // 3.5, pass 2: the growing window; its result back to the input's values
     let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; nc];
     let mut noisy_mask = vec![0u8; w * h];
-    let out_rows = out
+    let rows = out
         .iter_mut()
         .map(|o| o.chunks_exact_mut(w).collect())
         .collect();
     let noisy = Some(&mut noisy_mask[..]);
-    let (window, max_window) = (p.window, p.max_window);
-    pass::run(
-        &input_pass,
-        &second,
-        window,
-        max_window,
-        p,
-        out_rows,
-        noisy,
-        |u| space.to_output(u),
-    )?;
-
-    let summary = Summary::from_masks(w, h, &noisy_mask, &firefly_mask, entered.counts);
+    let windows = (p.window, p.max_window);
+    pass::run(&input_pass, &second, windows, p, rows, noisy, |u| {
+        space.to_output(u)
+    })?;
+    let mut summary = Summary::from_masks(w, h, &noisy_mask, &firefly_mask, entered.counts);
+    summary.albedo_clamped = features.albedo_clamped;
     let image = Image {
         color: out,
         ..input.clone_without_color()

@@ -11,6 +11,7 @@ mod font;
 pub mod metrics;
 
 use crate::error::Result;
+use crate::guides::Guides;
 use crate::image::Image;
 use crate::io::Decoded;
 use crate::method::Method;
@@ -98,6 +99,17 @@ pub fn compare(
     methods: &[Method],
     tune: bool,
 ) -> Result<Vec<Cell>> {
+    compare_guided(input, &Guides::NONE, reference, methods, tune)
+}
+
+/// [`compare`] with the input's render passes, which AWAM-MC uses ([`crate::Guides`]).
+pub fn compare_guided(
+    input: &Decoded,
+    guides: &Guides,
+    reference: &Decoded,
+    methods: &[Method],
+    tune: bool,
+) -> Result<Vec<Cell>> {
     let storage = Storage::of(&input.source);
     let ref_storage = Storage::of(&reference.source);
     let mut cells = vec![Cell {
@@ -111,7 +123,7 @@ pub fn compare(
         let mut best: Option<Cell> = None;
         for candidate in grid(m, tune) {
             let t = Instant::now();
-            let output = candidate.apply(&input.image)?;
+            let output = candidate.apply_guided(&input.image, guides)?;
             let seconds = t.elapsed().as_secs_f64();
             let scores = score(&output, storage, &reference.image, ref_storage)?;
             if best.as_ref().is_none_or(|b| scores.psnr > b.scores.psnr) {

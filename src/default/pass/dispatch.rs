@@ -6,41 +6,41 @@ use crate::cpu::{Isa, AVX2_LANES, AVX512_LANES, BASE_LANES};
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn filter_row_avx2<const N: usize, F: Fn(f32) -> f32>(
-    p: &PassPlanes<N>,
+fn filter_row_avx2<const N: usize, const M: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N, M>,
     y: usize,
     out: &mut [&mut [f32]; N],
     noisy: Option<&mut [u8]>,
     finish: &F,
 ) {
-    filter_row::<N, AVX2_LANES, F>(p, y, out, noisy, finish);
+    filter_row::<N, M, AVX2_LANES, F>(p, y, out, noisy, finish);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn filter_row_avx512<const N: usize, F: Fn(f32) -> f32>(
-    p: &PassPlanes<N>,
+fn filter_row_avx512<const N: usize, const M: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N, M>,
     y: usize,
     out: &mut [&mut [f32]; N],
     noisy: Option<&mut [u8]>,
     finish: &F,
 ) {
-    filter_row::<N, AVX512_LANES, F>(p, y, out, noisy, finish);
+    filter_row::<N, M, AVX512_LANES, F>(p, y, out, noisy, finish);
 }
 
 /// [`filter_row`] built for `isa`.
 // The crate's one `unsafe`: calling a function built for an instruction set.
 #[allow(unsafe_code)]
-pub(crate) fn filter_row_on<const N: usize, F: Fn(f32) -> f32>(
+pub(crate) fn filter_row_on<const N: usize, const M: usize, F: Fn(f32) -> f32>(
     isa: Isa,
-    p: &PassPlanes<N>,
+    p: &PassPlanes<N, M>,
     y: usize,
     out: &mut [&mut [f32]; N],
     noisy: Option<&mut [u8]>,
     finish: &F,
 ) {
     match isa {
-        Isa::Base => filter_row::<N, BASE_LANES, F>(p, y, out, noisy, finish),
+        Isa::Base => filter_row::<N, M, BASE_LANES, F>(p, y, out, noisy, finish),
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => {
             debug_assert!(std::arch::is_x86_feature_detected!("avx2"));

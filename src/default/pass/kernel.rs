@@ -63,9 +63,11 @@ struct Sums<const N: usize, const L: usize> {
 }
 
 /// One group of `L` centres of a row and what every offset is compared with.
-struct Centre<'a, const N: usize, const L: usize> {
+struct Centre<'a, const N: usize, const M: usize, const L: usize> {
     /// Guide values of the centres.
     g: [[f32; L]; N],
+    /// Feature values of the centres.
+    f: [[f32; L]; M],
     /// 1 / (σ_I · noise) of the centres.
     inv_sigma: [f32; L],
     /// 1 while a centre's window still grows, else 0.
@@ -75,10 +77,10 @@ struct Centre<'a, const N: usize, const L: usize> {
     y: usize,
     /// Index of the first centre in the padded planes.
     index: usize,
-    planes: &'a PassPlanes<'a, N>,
+    planes: &'a PassPlanes<'a, N, M>,
 }
 
-impl<const N: usize, const L: usize> Centre<'_, N, L> {
+impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
     /// Adds the offsets of one ring: `BORDER` drops neighbours outside the image, `GROW`
     /// the centres that have stopped growing; `SQUARES` sums the squared weights (needed
     /// only while a later ring may still be refused).
@@ -94,6 +96,7 @@ impl<const N: usize, const L: usize> Centre<'_, N, L> {
         for o in ring {
             let j = self.index.wrapping_add_signed(o.index);
             let gn: [[f32; L]; N] = std::array::from_fn(|c| load(p.guide[c], j));
+            let fn_: [[f32; L]; M] = std::array::from_fn(|c| load(p.features[c], j));
             let pn: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], j));
             let valid: [f32; L] = if BORDER {
                 let ny = self.y as isize + o.dy;
@@ -111,7 +114,16 @@ impl<const N: usize, const L: usize> Centre<'_, N, L> {
                 for c in 0..N {
                     d += (gn[c][k] - self.g[c][k]).abs();
                 }
-                let mut w = o.alpha * exp_neg(d * self.inv_sigma[k]);
+                let mut t = d * self.inv_sigma[k];
+                if M > 0 {
+                    // the features' distances, each plane already divided by its scale
+                    let mut e = 0f32;
+                    for c in 0..M {
+                        e += (fn_[c][k] - self.f[c][k]).abs();
+                    }
+                    t += e;
+                }
+                let mut w = o.alpha * exp_neg(t);
                 if BORDER {
                     w *= valid[k];
                 }
@@ -131,9 +143,12 @@ impl<const N: usize, const L: usize> Centre<'_, N, L> {
 }
 
 /// The planes and settings one pass reads.
-pub(crate) struct PassPlanes<'a, const N: usize> {
+pub(crate) struct PassPlanes<'a, const N: usize, const M: usize> {
     /// The guide, padded like the values.
     pub(crate) guide: [&'a [f32]; N],
+    /// The feature planes (albedo, normals), each divided by its scale, padded like the
+    /// values.
+    pub(crate) features: [&'a [f32]; M],
     pub(crate) values: [&'a [f32]; N],
     pub(crate) z: [&'a [f32]; N],
     pub(crate) inv_sigma: &'a [f32],
@@ -152,8 +167,8 @@ pub(crate) struct PassPlanes<'a, const N: usize> {
 /// 255 into `noisy` where the centre's own weight is below 0.5, `L` pixels at a time.
 #[allow(clippy::needless_range_loop)]
 #[inline(always)]
-pub(crate) fn filter_row<const N: usize, const L: usize, F: Fn(f32) -> f32>(
-    p: &PassPlanes<N>,
+pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f32) -> f32>(
+    p: &PassPlanes<N, M>,
     y: usize,
     out: &mut [&mut [f32]; N],
     mut noisy: Option<&mut [u8]>,
@@ -168,6 +183,7 @@ pub(crate) fn filter_row<const N: usize, const L: usize, F: Fn(f32) -> f32>(
         let inside = rows_inside && x >= radius && x + L + radius <= width;
         let index = (y + pad) * stride + x + pad;
         let g: [[f32; L]; N] = std::array::from_fn(|c| load(p.guide[c], index));
+        let f: [[f32; L]; M] = std::array::from_fn(|c| load(p.features[c], index));
         let inv_sigma = load_part(p.inv_sigma, i, n);
         // the centre, with its own membership in "clean"
         let mut s = Sums::<N, L> {
@@ -196,6 +212,7 @@ pub(crate) fn filter_row<const N: usize, const L: usize, F: Fn(f32) -> f32>(
         }
         let mut centre = Centre {
             g,
+            f,
             inv_sigma,
             active: [1.0; L],
             x,

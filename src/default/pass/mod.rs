@@ -24,6 +24,8 @@ pub(crate) struct PassInput<'a> {
     pub(crate) z: &'a [Vec<f32>],
     /// 1 / (σ_I · local noise level) per pixel.
     pub(crate) inv_sigma: &'a [f32],
+    /// Feature planes (none, 3 or 6), each divided by its scale, padded like the values.
+    pub(crate) features: &'a [Padded],
     pub(crate) width: usize,
     pub(crate) height: usize,
 }
@@ -35,26 +37,38 @@ pub(crate) struct PassInput<'a> {
 /// `window` and grows ring by ring while (Σw)²/Σw² < `n_eff`, up to `max_window`.
 /// Writes `finish` of each result into `out` (per plane, its rows) and, if given, the
 /// noisy mask (centre weight below 0.5).
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn run<F: Fn(f32) -> f32 + Sync>(
     input: &PassInput,
     guide: &[Padded],
-    window: usize,
-    max_window: usize,
+    (window, max_window): (usize, usize),
     p: &Params,
     out: Vec<Vec<&mut [f32]>>,
     noisy: Option<&mut [u8]>,
     finish: F,
 ) -> Result<()> {
     let isa = Isa::detect();
-    match guide.len() {
-        1 => pass_n::<1, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
-        2 => pass_n::<2, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
-        3 => pass_n::<3, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
-        4 => pass_n::<4, F>(isa, input, guide, window, max_window, p, out, noisy, finish),
-        n => {
+    macro_rules! go {
+        ($n:literal, $m:literal) => {
+            pass_n::<$n, $m, F>(isa, input, guide, window, max_window, p, out, noisy, finish)
+        };
+    }
+    match (guide.len(), input.features.len()) {
+        (1, 0) => go!(1, 0),
+        (2, 0) => go!(2, 0),
+        (3, 0) => go!(3, 0),
+        (4, 0) => go!(4, 0),
+        (1, 3) => go!(1, 3),
+        (2, 3) => go!(2, 3),
+        (3, 3) => go!(3, 3),
+        (4, 3) => go!(4, 3),
+        (1, 6) => go!(1, 6),
+        (2, 6) => go!(2, 6),
+        (3, 6) => go!(3, 6),
+        (4, 6) => go!(4, 6),
+        (n, m) => {
             return Err(crate::Error::Unsupported(format!(
-                "the default preset takes 1 to 4 colour channels, not {n}"
+                "the default preset takes 1 to 4 colour channels and 0, 3 or 6 feature \
+                 planes, not {n} and {m}"
             )))
         }
     }
@@ -65,7 +79,7 @@ pub(crate) fn run<F: Fn(f32) -> f32 + Sync>(
 type OutputRow<'a, const N: usize> = ([&'a mut [f32]; N], Option<&'a mut [u8]>);
 
 #[allow(clippy::too_many_arguments)]
-fn pass_n<const N: usize, F: Fn(f32) -> f32 + Sync>(
+fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
     isa: Isa,
     input: &PassInput,
     guide: &[Padded],
@@ -84,8 +98,13 @@ fn pass_n<const N: usize, F: Fn(f32) -> f32 + Sync>(
         .values
         .iter()
         .all(|v| v.stride == stride && v.pad == pad));
-    let planes = PassPlanes::<N> {
+    debug_assert!(input
+        .features
+        .iter()
+        .all(|v| v.stride == stride && v.pad == pad));
+    let planes = PassPlanes::<N, M> {
         guide: std::array::from_fn(|c| guide[c].data.as_slice()),
+        features: std::array::from_fn(|c| input.features[c].data.as_slice()),
         values: std::array::from_fn(|c| input.values[c].data.as_slice()),
         z: std::array::from_fn(|c| input.z[c].as_slice()),
         inv_sigma: input.inv_sigma,

@@ -6,15 +6,17 @@ use crate::default::testing::planes;
 
 /// The slow twin of a pass: each pixel on its own, windows cut to the image, f64 sums
 /// and the standard library's `exp`.
-fn pass_reference(
-    values: &[Vec<f32>],
-    z: &[Vec<f32>],
-    guide: &[Vec<f32>],
-    inv_sigma: &[f32],
-    (width, height): (usize, usize),
-    (window, max_window): (usize, usize),
-    p: &Params,
-) -> (Vec<Vec<f32>>, Vec<f32>) {
+fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
+    let Case {
+        values,
+        z,
+        guide,
+        inv_sigma,
+        features,
+        size: (width, height),
+        window: (window, max_window),
+    } = case;
+    let (width, height, window, max_window) = (*width, *height, *window, *max_window);
     let nc = values.len();
     let mut out = vec![vec![0f32; width * height]; nc];
     let mut centre = vec![0f32; width * height];
@@ -24,6 +26,12 @@ fn pass_reference(
             let dist = |j: usize| -> f64 {
                 (0..nc)
                     .map(|c| f64::from((guide[c][j] - guide[c][i]).abs()))
+                    .sum()
+            };
+            let feature_dist = |j: usize| -> f64 {
+                features
+                    .iter()
+                    .map(|f| f64::from((f[j] - f[i]).abs()))
                     .sum()
             };
             let dz: f64 = (0..nc)
@@ -51,7 +59,7 @@ fn pass_reference(
                         }
                         let j = ny as usize * width + nx as usize;
                         let d = ((dy * dy + dx * dx) as f64).sqrt();
-                        let wn = p.beta.powf(-d) * (-dist(j) * s).exp();
+                        let wn = p.beta.powf(-d) * (-dist(j) * s - feature_dist(j)).exp();
                         w += wn;
                         w2 += wn * wn;
                         for c in 0..nc {
@@ -68,37 +76,49 @@ fn pass_reference(
     (out, centre)
 }
 
+/// The inputs of one pass, unpadded.
+struct Case {
+    values: Vec<Vec<f32>>,
+    z: Vec<Vec<f32>>,
+    guide: Vec<Vec<f32>>,
+    inv_sigma: Vec<f32>,
+    /// Feature planes, already divided by their scale.
+    features: Vec<Vec<f32>>,
+    size: (usize, usize),
+    window: (usize, usize),
+}
+
 /// Runs a pass on `isa`, returning the planes (unfinished) and the noisy mask.
-#[allow(clippy::too_many_arguments)]
-fn run_pass(
-    isa: Isa,
-    values: &[Vec<f32>],
-    z: &[Vec<f32>],
-    guide: &[Vec<f32>],
-    inv_sigma: &[f32],
-    (width, height): (usize, usize),
-    (window, max_window): (usize, usize),
-    p: &Params,
-) -> (Vec<Vec<f32>>, Vec<u8>) {
+fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
+    let ((width, height), (window, max_window)) = (case.size, case.window);
     let pad = max_window / 2;
-    let values: Vec<Padded> = values
-        .iter()
-        .map(|v| Padded::map(v, width, height, pad, |v| v))
-        .collect();
-    let guide: Vec<Padded> = guide
-        .iter()
-        .map(|v| Padded::map(v, width, height, pad, |v| v))
-        .collect();
+    let padded = |planes: &[Vec<f32>]| -> Vec<Padded> {
+        planes
+            .iter()
+            .map(|v| Padded::map(v, width, height, pad, |v| v))
+            .collect()
+    };
+    let (values, guide, features) = (
+        padded(&case.values),
+        padded(&case.guide),
+        padded(&case.features),
+    );
     let input = PassInput {
         values: &values,
-        z,
-        inv_sigma,
+        z: &case.z,
+        inv_sigma: &case.inv_sigma,
+        features: &features,
         width,
         height,
     };
     let mut out = vec![vec![0f32; width * height]; 3];
     let mut noisy = vec![0u8; width * height];
-    pass_n::<3, _>(
+    let go = match features.len() {
+        0 => pass_n::<3, 0, fn(f32) -> f32>,
+        3 => pass_n::<3, 3, fn(f32) -> f32>,
+        _ => pass_n::<3, 6, fn(f32) -> f32>,
+    };
+    go(
         isa,
         &input,
         &guide,
@@ -116,7 +136,7 @@ fn run_pass(
 
 #[test]
 fn pass_matches_slow_twin_on_every_instruction_set() {
-    for (seed, (width, height), (window, max_window), n_eff) in [
+    for (seed, size, window, n_eff) in [
         (1, (37, 23), (5, 9), 48),
         (2, (20, 31), (3, 7), 6),
         (3, (5, 4), (3, 9), 20),
@@ -126,43 +146,55 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
             min_clean: n_eff,
             ..Params::DEFAULT
         };
-        let values = planes(width, height, 3, seed);
-        let z: Vec<Vec<f32>> = values
-            .iter()
-            .map(|v| v.iter().map(|v| v.sqrt()).collect())
-            .collect();
-        let guide = planes(width, height, 3, seed + 100);
-        let inv_sigma: Vec<f32> = planes(width, height, 1, seed + 200)[0]
-            .iter()
-            .map(|v| 1.0 + 4.0 * v.min(1.0))
-            .collect();
-        let size = (width, height);
-        let win = (window, max_window);
-        let (want, centre) = pass_reference(&values, &z, &guide, &inv_sigma, size, win, &p);
-        let base = run_pass(Isa::Base, &values, &z, &guide, &inv_sigma, size, win, &p);
-        for (c, (got, want)) in base.0.iter().zip(&want).enumerate() {
-            for (i, (g, w)) in got.iter().zip(want).enumerate() {
-                assert!(
-                    (g - w).abs() <= 1e-4 * w.abs().max(1e-3),
-                    "seed {seed} plane {c} pixel {i}: {g} against {w}"
-                );
+        let (width, height) = size;
+        for m in [0, 3, 6] {
+            let values = planes(width, height, 3, seed);
+            let case = Case {
+                z: values
+                    .iter()
+                    .map(|v| v.iter().map(|v| v.sqrt()).collect())
+                    .collect(),
+                values,
+                guide: planes(width, height, 3, seed + 100),
+                inv_sigma: planes(width, height, 1, seed + 200)[0]
+                    .iter()
+                    .map(|v| 1.0 + 4.0 * v.min(1.0))
+                    .collect(),
+                features: planes(width, height, m, seed + 300),
+                size,
+                window,
+            };
+            let (want, centre) = pass_reference(&case, &p);
+            let base = run_pass(Isa::Base, &case, &p);
+            for (c, (got, want)) in base.0.iter().zip(&want).enumerate() {
+                for (i, (g, w)) in got.iter().zip(want).enumerate() {
+                    assert!(
+                        (g - w).abs() <= 1e-4 * w.abs().max(1e-3),
+                        "seed {seed}, {m} features, plane {c} pixel {i}: {g} against {w}"
+                    );
+                }
             }
-        }
-        for (i, (&m, &c)) in base.1.iter().zip(&centre).enumerate() {
-            if (c - 0.5).abs() > 1e-4 {
+            for (i, (&mask, &c)) in base.1.iter().zip(&centre).enumerate() {
+                if (c - 0.5).abs() > 1e-4 {
+                    assert_eq!(
+                        mask == 255,
+                        c < 0.5,
+                        "seed {seed} pixel {i}: centre weight {c}"
+                    );
+                }
+            }
+            for isa in Isa::all() {
+                let got = run_pass(isa, &case, &p);
+                let bits = |v: &[Vec<f32>]| -> Vec<u32> {
+                    v.iter().flatten().map(|v| v.to_bits()).collect()
+                };
                 assert_eq!(
-                    m == 255,
-                    c < 0.5,
-                    "seed {seed} pixel {i}: centre weight {c}"
+                    bits(&got.0),
+                    bits(&base.0),
+                    "{isa:?}, seed {seed}, {m} features"
                 );
+                assert_eq!(got.1, base.1, "{isa:?}, seed {seed}, {m} features");
             }
-        }
-        for isa in Isa::all() {
-            let got = run_pass(isa, &values, &z, &guide, &inv_sigma, size, win, &p);
-            let bits =
-                |v: &[Vec<f32>]| -> Vec<u32> { v.iter().flatten().map(|v| v.to_bits()).collect() };
-            assert_eq!(bits(&got.0), bits(&base.0), "{isa:?}, seed {seed}");
-            assert_eq!(got.1, base.1, "{isa:?}, seed {seed}");
         }
     }
 }

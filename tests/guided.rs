@@ -1,0 +1,229 @@
+//! The default preset guided by render passes (albedo, normals; docs/algorithm.md
+//! section 4), through the library: on the two fixtures that carry passes (Mitsuba's
+//! checker with an `aov` integrator, Blender Cycles' room with its Denoising Data), and on
+//! synthetic frames for the rules.
+
+mod common;
+
+use awam::eval::metrics::{score, Storage};
+use awam::{Guides, Image, Params, Transfer};
+use common::{fixture, Rng};
+use exr::prelude::*;
+use std::collections::HashMap;
+
+/// Every channel of an EXR by its full name (`layer.channel` for named layers), as f32.
+fn channels(scene: &str, name: &str) -> (usize, usize, HashMap<String, Vec<f32>>) {
+    let img = read_all_flat_layers_from_file(fixture(scene, name)).unwrap();
+    let mut map = HashMap::new();
+    let mut size = (0, 0);
+    for layer in &img.layer_data {
+        size = (layer.size.0, layer.size.1);
+        let prefix = layer
+            .attributes
+            .layer_name
+            .as_ref()
+            .map(|n| format!("{n}."))
+            .unwrap_or_default();
+        for ch in &layer.channel_data.list {
+            map.insert(
+                format!("{prefix}{}", ch.name),
+                ch.sample_data.values_as_f32().collect(),
+            );
+        }
+    }
+    (size.0, size.1, map)
+}
+
+/// The three channels `group.a`, `group.b`, `group.c`.
+fn group(map: &HashMap<String, Vec<f32>>, group: &str, names: [&str; 3]) -> Vec<Vec<f32>> {
+    names
+        .iter()
+        .map(|c| {
+            let key = if group.is_empty() {
+                c.to_string()
+            } else {
+                format!("{group}.{c}")
+            };
+            map.get(&key)
+                .unwrap_or_else(|| panic!("no channel {key}"))
+                .clone()
+        })
+        .collect()
+}
+
+/// A fixture frame: the beauty and its passes, read by the names the renderer writes.
+fn frame(scene: &str, name: &str) -> (Image, Guides) {
+    let (w, h, map) = channels(scene, name);
+    let (beauty, albedo, normal) = match scene {
+        "checker_aov" => ("", "albedo", "sh_normal"),
+        _ => (
+            "ViewLayer.Combined",
+            "ViewLayer.Denoising Albedo",
+            "ViewLayer.Denoising Normal",
+        ),
+    };
+    let image = Image::new(
+        w,
+        h,
+        group(&map, beauty, ["R", "G", "B"]),
+        None,
+        Transfer::Linear,
+    )
+    .unwrap();
+    let guides = Guides {
+        albedo: Some(group(&map, albedo, ["R", "G", "B"])),
+        normal: Some(group(&map, normal, ["X", "Y", "Z"])),
+    };
+    (image, guides)
+}
+
+/// The measured table: PSNR of the default preset with and without the passes, in every
+/// cell of both fixtures (`cargo test --test guided -- --nocapture` prints it). Passes must
+/// never cost more than 0.1 dB, and must gain at least 0.9 dB at 4–32 spp (measured: at
+/// least +0.97 dB, checker 4 spp; +0.4 to +0.7 dB at 2 spp).
+#[test]
+fn passes_gain_in_every_textured_cell_and_cost_nothing_anywhere() {
+    let mut worst_low = f64::INFINITY;
+    let mut worst = f64::INFINITY;
+    for scene in ["checker_aov", "room"] {
+        let (reference, _) = frame(scene, &format!("{scene}_ref.exr"));
+        for spp in [2, 4, 8, 16, 32] {
+            let (image, guides) = frame(scene, &format!("{scene}_{spp:04}spp.exr"));
+            let psnr = |g: &Guides| {
+                let out = awam::denoise_guided(&image, g, &Params::DEFAULT).unwrap();
+                score(&out.image, Storage::ExrHalf, &reference, Storage::ExrHalf)
+                    .unwrap()
+                    .psnr
+            };
+            let (plain, with) = (psnr(&Guides::NONE), psnr(&guides));
+            let gain = with - plain;
+            println!("{scene} {spp:2} spp: {plain:.2} dB without passes, {with:.2} dB with ({gain:+.2} dB)");
+            worst = worst.min(gain);
+            if spp >= 4 {
+                worst_low = worst_low.min(gain);
+            }
+        }
+    }
+    assert!(worst > -0.1, "the passes cost {worst:.2} dB in some cell");
+    assert!(
+        worst_low >= 0.9,
+        "the passes gained only {worst_low:.2} dB in some cell at 4-32 spp"
+    );
+}
+
+/// A textured frame: a fine checker albedo lit by a smooth gradient, with noise.
+fn textured(seed: u64) -> (Image, Image, Guides) {
+    let (w, h) = (48, 40);
+    let mut rng = Rng(seed);
+    let albedo: Vec<f32> = (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            if (x / 2 + y / 2) % 2 == 0 {
+                0.8
+            } else {
+                0.1
+            }
+        })
+        .collect();
+    let clean: Vec<f32> = (0..w * h)
+        .map(|i| albedo[i] * (0.5 + (i % w) as f32 / w as f32))
+        .collect();
+    let noisy: Vec<f32> = clean
+        .iter()
+        .map(|v| v * (0.4 + 1.2 * rng.unit() as f32))
+        .collect();
+    let img = |v: &Vec<f32>| Image::new(w, h, vec![v.clone(); 3], None, Transfer::Linear).unwrap();
+    let guides = Guides {
+        albedo: Some(vec![albedo.clone(); 3]),
+        normal: Some(vec![vec![0.0; w * h], vec![0.0; w * h], vec![1.0; w * h]]),
+    };
+    (img(&noisy), img(&clean), guides)
+}
+
+#[test]
+fn an_albedo_keeps_the_texture_the_noise_hides() {
+    let (noisy, clean, guides) = textured(7);
+    let err = |g: &Guides| {
+        let out = awam::denoise_guided(&noisy, g, &Params::DEFAULT)
+            .unwrap()
+            .image;
+        out.color[0]
+            .iter()
+            .zip(&clean.color[0])
+            .map(|(a, b)| f64::from((a - b).abs()))
+            .sum::<f64>()
+    };
+    let (plain, with) = (err(&Guides::NONE), err(&guides));
+    assert!(
+        with < 0.5 * plain,
+        "error {with} with the albedo, {plain} without"
+    );
+}
+
+#[test]
+fn the_paper_preset_ignores_the_passes() {
+    let (noisy, _, guides) = textured(8);
+    let a = awam::denoise(&noisy, &Params::PAPER).unwrap();
+    let b = awam::denoise_guided(&noisy, &guides, &Params::PAPER).unwrap();
+    assert_eq!(a.image, b.image);
+    assert_eq!(a.summary, b.summary);
+}
+
+#[test]
+fn passes_of_the_wrong_size_or_layout_are_refused() {
+    let (noisy, _, guides) = textured(9);
+    let mut short = guides.clone();
+    short.albedo.as_mut().unwrap()[1].pop();
+    let e = awam::denoise_guided(&noisy, &short, &Params::DEFAULT).unwrap_err();
+    assert!(e.to_string().contains("albedo"), "{e}");
+    let mut two = guides;
+    two.normal.as_mut().unwrap().pop();
+    let e = awam::denoise_guided(&noisy, &two, &Params::DEFAULT).unwrap_err();
+    assert!(e.to_string().contains("normal pass has 2 channels"), "{e}");
+}
+
+#[test]
+fn albedo_outside_the_unit_range_is_clamped_and_counted() {
+    let (noisy, _, mut guides) = textured(10);
+    let a = guides.albedo.as_mut().unwrap();
+    a[0][0] = 1.5;
+    a[1][3] = -0.25;
+    a[2][5] = f32::NAN;
+    a[2][6] = f32::INFINITY;
+    let out = awam::denoise_guided(&noisy, &guides, &Params::DEFAULT).unwrap();
+    assert_eq!(out.summary.albedo_clamped, 4);
+    assert!(out.image.color.iter().flatten().all(|v| v.is_finite()));
+    // clamping is what happens: the same as albedo held to [0, 1] (NaN as 0)
+    let a = guides.albedo.as_mut().unwrap();
+    (a[0][0], a[1][3], a[2][5], a[2][6]) = (1.0, 0.0, 0.0, 1.0);
+    let held = awam::denoise_guided(&noisy, &guides, &Params::DEFAULT).unwrap();
+    assert_eq!(out.image, held.image);
+    assert_eq!(held.summary.albedo_clamped, 0);
+}
+
+#[test]
+fn normals_of_any_length_mean_the_same() {
+    let (noisy, _, mut guides) = textured(11);
+    let a = awam::denoise_guided(&noisy, &guides, &Params::DEFAULT).unwrap();
+    for p in guides.normal.as_mut().unwrap() {
+        p.iter_mut().for_each(|v| *v *= 7.5);
+    }
+    let b = awam::denoise_guided(&noisy, &guides, &Params::DEFAULT).unwrap();
+    assert_eq!(a.image, b.image);
+}
+
+#[test]
+fn guided_output_is_the_same_for_every_thread_count() {
+    let (image, guides) = frame("room", "room_0004spp.exr");
+    let run = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| awam::denoise_guided(&image, &guides, &Params::DEFAULT).unwrap())
+    };
+    let one = run(1);
+    for n in [2, 3, 8] {
+        assert_eq!(run(n).image, one.image, "{n} threads");
+    }
+}
