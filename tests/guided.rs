@@ -79,11 +79,11 @@ fn frame(scene: &str, name: &str) -> (Image, Guides) {
 
 /// The measured table: PSNR of the default preset with and without the passes, in every
 /// cell of both fixtures (`cargo test --test guided -- --nocapture` prints it). Passes must
-/// never cost more than 0.1 dB, and must gain at least 0.9 dB at 4–32 spp (measured: at
-/// least +0.97 dB, checker 4 spp; +0.4 to +0.7 dB at 2 spp).
+/// gain at least 0.9 dB at 2 spp and 1.4 dB at 4–32 spp (measured: at least +1.06 dB at 2
+/// spp and +1.50 dB at 4–32 spp, both in the room).
 #[test]
-fn passes_gain_in_every_textured_cell_and_cost_nothing_anywhere() {
-    let mut worst_low = f64::INFINITY;
+fn passes_gain_in_every_cell_of_both_fixtures() {
+    let mut worst_high = f64::INFINITY;
     let mut worst = f64::INFINITY;
     for scene in ["checker_aov", "room"] {
         let (reference, _) = frame(scene, &format!("{scene}_ref.exr"));
@@ -100,14 +100,17 @@ fn passes_gain_in_every_textured_cell_and_cost_nothing_anywhere() {
             println!("{scene} {spp:2} spp: {plain:.2} dB without passes, {with:.2} dB with ({gain:+.2} dB)");
             worst = worst.min(gain);
             if spp >= 4 {
-                worst_low = worst_low.min(gain);
+                worst_high = worst_high.min(gain);
             }
         }
     }
-    assert!(worst > -0.1, "the passes cost {worst:.2} dB in some cell");
     assert!(
-        worst_low >= 0.9,
-        "the passes gained only {worst_low:.2} dB in some cell at 4-32 spp"
+        worst >= 0.9,
+        "the passes gained only {worst:.2} dB in some cell"
+    );
+    assert!(
+        worst_high >= 1.4,
+        "the passes gained only {worst_high:.2} dB in some cell at 4-32 spp"
     );
 }
 

@@ -103,3 +103,22 @@ pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
     let (_, m, _) = levels.select_nth_unstable_by(mid, f32::total_cmp);
     *m
 }
+
+/// With passes, σ_I is multiplied by `1 + LOOSEN_SLOPE · (noise − LOOSEN_START)`, held to
+/// [1, LOOSEN_MAX]: at low sample counts the albedo guards texture edges better than the
+/// noisy colour can, so the colour term may let more neighbours in. Chosen on the two
+/// fixtures with passes, where it adds 0.6–0.9 dB at 2 spp and at most 0.3 dB is lost at
+/// 16–32 spp (room).
+const LOOSEN_START: f32 = 0.17;
+/// See [`LOOSEN_START`].
+const LOOSEN_SLOPE: f32 = 8.0;
+/// See [`LOOSEN_START`].
+const LOOSEN_MAX: f32 = 1.7;
+
+/// Divides the passes' `1 / (σ_I · level)` by the σ_I multiplier for a frame of median
+/// noise level `noise` ([`LOOSEN_START`]).
+pub(crate) fn loosen(inv_sigma: &mut [f32], noise: f32) {
+    let m = (1.0 + LOOSEN_SLOPE * (noise - LOOSEN_START)).clamp(1.0, LOOSEN_MAX);
+    let inv = 1.0 / m;
+    inv_sigma.iter_mut().for_each(|v| *v *= inv);
+}

@@ -62,12 +62,14 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     let firefly_mask = firefly::replace_fireflies(&mut linear, &mut z, w, h, k, blobs);
     // 3.4: ... and damps the stride-one differences the noise level is measured by
     let gain = correlation::noise_gain(rho);
-    let inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
-    // 4: the render passes as feature planes of both passes, scaled by the noise
+    let mut inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
+    // 4: the render passes as feature planes of both passes, scaled by the noise; where
+    // they guard the edges, the colour term may be looser
     let features = if guides.is_empty() {
         Features::none()
     } else {
         let noise = features::median_noise(&inv_sigma, p.sigma_i as f32);
+        features::loosen(&mut inv_sigma, noise);
         Features::new(guides, (w, h), pad, noise)
     };
     // 3.1: the values the power mean aggregates, v^κ
