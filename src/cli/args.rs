@@ -30,6 +30,75 @@ pub enum Command {
     /// Compare two images (MAE, PSNR, max abs error, differing pixels), with bounds that
     /// make it exit 1: for golden-image checks.
     Diff(DiffArgs),
+    /// Show what a file holds and what awam would make of it: parts, channel groups with
+    /// their sample types, size and compression, which group is the beauty and which render
+    /// passes --aux auto would use. Reads headers only.
+    Info(InfoArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    /// Image files (.png or .exr).
+    #[arg(required = true, value_name = "FILE")]
+    pub files: Vec<PathBuf>,
+    /// Show the beauty and passes as they would be with this --layer.
+    #[arg(long, value_name = "NAME")]
+    pub layer: Option<String>,
+    /// Print one JSON record per file instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// How render passes are found: `--aux`.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AuxArg {
+    /// Find albedo, normal and depth in the input by the names renderers give them.
+    Auto,
+    /// Use no render pass.
+    None,
+}
+
+/// How a normal pass is stored: `--normal-range`.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NormalRangeArg {
+    /// Decided from the values: [0,1] when no component is negative and 2n-1 has unit length.
+    Auto,
+    /// As stored (components in any range).
+    Signed,
+    /// Stored as n*0.5+0.5, read as 2n-1 (appleseed).
+    Unsigned,
+}
+
+/// The beauty layer and the render passes, shared by `denoise` and `eval`.
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "Layers and render passes")]
+pub struct PassArgs {
+    /// The beauty of an EXR: a channel group ('ViewLayer.Combined', 'Noisy Image') or a
+    /// part, by its full name or its last component [default: bare R,G,B or Y, else
+    /// Blender's Noisy Image, else Combined, else a part named beauty; see awam info].
+    #[arg(long, value_name = "NAME")]
+    pub layer: Option<String>,
+    /// Render passes for the default preset: auto finds the albedo, normal and depth the
+    /// input holds by the names renderers give them (awam info FILE shows which); none uses
+    /// none. The paper preset and the baseline methods use no passes.
+    #[arg(long, value_enum, value_name = "MODE", default_value = "auto")]
+    pub aux: AuxArg,
+    /// Albedo pass: a channel group of the input ('ViewLayer.Denoising Albedo', albedo), a
+    /// file (.exr or .png, sRGB decoded; in a batch a template like --output's, e.g.
+    /// '{dir}/{stem}_albedo.exr', or a frame pattern), or none.
+    #[arg(long, value_name = "SOURCE")]
+    pub albedo: Option<String>,
+    /// Normal pass, given as --albedo is ('ViewLayer.Denoising Normal', N, n.exr, none):
+    /// any space and length, a zero vector for no surface.
+    #[arg(long, value_name = "SOURCE")]
+    pub normal: Option<String>,
+    /// Depth pass, given as --albedo is: read, checked and reported; not used by the
+    /// denoiser.
+    #[arg(long, value_name = "SOURCE")]
+    pub depth: Option<String>,
+    /// How the normal pass is stored.
+    #[arg(long, value_enum, value_name = "RANGE", default_value = "auto")]
+    pub normal_range: NormalRangeArg,
 }
 
 #[derive(Args, Debug)]
@@ -98,6 +167,8 @@ pub struct DenoiseArgs {
     pub awam: AwamArgs,
     #[command(flatten)]
     pub baseline: BaselineArgs,
+    #[command(flatten)]
+    pub passes: PassArgs,
     /// Write the noise mask (255 where a pixel is noisy) as an 8-bit PNG; for many inputs a
     /// template like --output's.
     #[arg(long, value_name = "FILE|TEMPLATE")]
@@ -129,8 +200,8 @@ pub struct DenoiseArgs {
 /// The AWAM-MC parameters, shared by `denoise` and `eval`.
 #[derive(Args, Debug, Clone)]
 pub struct AwamArgs {
-    /// Parameter preset: default (the Monte Carlo denoiser) or paper (the paper's method
-    /// read literally).
+    /// Parameter preset: default (the Monte Carlo denoiser, guided by the render passes) or
+    /// paper (the paper's method read literally; it ignores render passes).
     #[arg(long, value_name = "NAME", default_value = "default", value_parser = preset_parser())]
     pub preset: Preset,
     /// m: window side, odd, 3 to 255 (paper: detection window; default: the window before growth).
@@ -227,6 +298,8 @@ pub struct EvalArgs {
     pub tune: bool,
     #[command(flatten)]
     pub awam: AwamArgs,
+    #[command(flatten)]
+    pub passes: PassArgs,
     /// Print JSON records instead of the table.
     #[arg(long, conflicts_with = "csv")]
     pub json: bool,

@@ -372,6 +372,40 @@ pub const PLACEHOLDERS: [&str; 5] = ["{dir}", "{name}", "{stem}", "{ext}", "{fra
 /// The output path of `item` from a template and/or an output folder. The values put in
 /// are the input's own bytes, so names that are not UTF-8 survive.
 pub fn output_for(item: &Item, template: Option<&str>, out_dir: Option<&Path>) -> Result<PathBuf> {
+    named_for(item, template, out_dir, "--output")
+}
+
+/// The file of a render pass (`--albedo`, `--normal`, `--depth`) for `item`: a template
+/// with the placeholders of `--output` (`{dir}/{stem}_albedo.exr`), a frame pattern
+/// (`albedo.####.exr`, `albedo.%04d.exr`: the item's frame number), or a plain name.
+pub fn pass_file_for(item: &Item, source: &str, flag: &str) -> Result<PathBuf> {
+    if source.contains('{') {
+        return named_for(item, Some(source), None, flag);
+    }
+    let path = Path::new(source);
+    let (dir, name) = split(path);
+    match FramePattern::parse(&name)? {
+        Some(pat) => match item.frame {
+            Some(f) => Ok(if path.parent().is_some_and(|p| !p.as_os_str().is_empty()) {
+                dir.join(pat.name(f))
+            } else {
+                PathBuf::from(pat.name(f))
+            }),
+            None => Err(usage(format!(
+                "{flag} '{source}' is a frame pattern, but {} is not a frame of one",
+                item.input.display()
+            ))),
+        },
+        None => Ok(path.to_path_buf()),
+    }
+}
+
+fn named_for(
+    item: &Item,
+    template: Option<&str>,
+    out_dir: Option<&Path>,
+    flag: &str,
+) -> Result<PathBuf> {
     let dir = item
         .input
         .parent()
@@ -408,7 +442,7 @@ pub fn output_for(item: &Item, template: Option<&str>, out_dir: Option<&Path>) -
                 let Some(ph) = PLACEHOLDERS.iter().find(|ph| tail.starts_with(**ph)) else {
                     if tail.contains('}') {
                         return Err(usage(format!(
-                            "--output '{t}': unknown placeholder (known: {})",
+                            "{flag} '{t}': unknown placeholder (known: {})",
                             PLACEHOLDERS.join(" ")
                         )));
                     }

@@ -43,6 +43,8 @@ enum Status {
         memory: u64,
         /// What the user should know about how the output was written.
         notes: Vec<String>,
+        /// The render passes read, and where from.
+        passes: Vec<io::PassUse>,
     },
     Skipped,
     Failed(String),
@@ -236,16 +238,31 @@ fn working_planes(method: &Method) -> u64 {
     }
 }
 
+/// Whether `method` uses render passes: the default preset only.
+fn uses_passes(method: &Method) -> bool {
+    matches!(method, Method::Awam(p) if p.preset == crate::Preset::Default)
+}
+
+/// Float planes the render passes may take beside the beauty: albedo and normal (3 each,
+/// as read and as the library's working copy of the albedo) and depth.
+const PASS_PLANES: u64 = 10;
+
 /// What a frame needs at its peak: its decoded file, the filter's working planes, and a
 /// fixed allowance for the program itself.
-fn frame_need(job: &Job, method: &Method) -> anyhow::Result<(u64, u64)> {
-    let fp = io::footprint(&job.item.input)
+fn frame_need(job: &Job, method: &Method, args: &DenoiseArgs) -> anyhow::Result<(u64, u64)> {
+    let fp = io::footprint_layer(&job.item.input, args.passes.layer.as_deref())
         .with_context(|| format!("can't read {}", job.item.input.display()))?;
     let pixels = fp.width as u64 * fp.height as u64;
     let planes = fp.color_channels as u64 + u64::from(fp.has_alpha);
+    let pass_planes = if uses_passes(method) && args.passes.may_read() {
+        PASS_PLANES
+    } else {
+        0
+    };
     let need = fp
         .decoded_bytes
         .saturating_add(pixels.saturating_mul(4 * planes * working_planes(method)))
+        .saturating_add(pixels.saturating_mul(4 * pass_planes))
         .saturating_add(pixels.saturating_mul(2))
         .saturating_add(PROGRAM_BYTES);
     Ok((need, pixels))
@@ -296,12 +313,29 @@ fn run_job(
         return Status::Skipped;
     }
     let start = Instant::now();
-    let result = (|| -> anyhow::Result<(crate::Summary, String, Vec<String>)> {
+    type Outcome = (crate::Summary, String, Vec<String>, Vec<io::PassUse>);
+    let result = (|| -> anyhow::Result<Outcome> {
         let input = &job.item.input;
-        let mut decoded = io::read_with(input, limits)
+        let mut decoded = io::read_layer(input, limits, args.passes.layer.as_deref())
             .with_context(|| format!("can't read {}", input.display()))?;
+        let mut notes = Vec::new();
+        let passes = if uses_passes(method) {
+            let spec = args.passes.spec(&job.item)?;
+            io::read_passes(&decoded, &spec, limits)
+                .with_context(|| format!("can't read the render passes of {}", input.display()))?
+        } else {
+            let explicit = args.passes.explicit();
+            if !explicit.is_empty() {
+                notes.push(format!(
+                    "the paper preset uses no render passes: {} ignored",
+                    explicit.join(", ")
+                ));
+            }
+            io::Passes::default()
+        };
+        notes.extend(passes.notes.iter().cloned());
         let result = match method {
-            Method::Awam(params) => crate::denoise(&decoded.image, params)?,
+            Method::Awam(params) => crate::denoise_guided(&decoded.image, &passes.guides, params)?,
             baseline => {
                 let image = baseline.apply(&decoded.image)?;
                 let report = crate::Summary {
@@ -342,19 +376,21 @@ fn run_job(
         }
         io::write(&job.output, &result.image, Some(&mut decoded.source))
             .with_context(|| format!("can't write {}", job.output.display()))?;
-        let notes = io::lossless_substitutions(&decoded.source)
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-        Ok((result.summary, decoded.image.layout_name(), notes))
+        notes.extend(
+            io::lossless_substitutions(&decoded.source)
+                .iter()
+                .map(|s| s.to_string()),
+        );
+        Ok((result.summary, decoded.image.layout_name(), notes, passes.used))
     })();
     match result {
-        Ok((report, layout, notes)) => Status::Done {
+        Ok((report, layout, notes, passes)) => Status::Done {
             report,
             layout,
             seconds: start.elapsed().as_secs_f64(),
             memory,
             notes,
+            passes,
         },
         Err(e) => Status::Failed(format!("{e:#}")),
     }
@@ -367,11 +403,12 @@ fn record(job: &Job, status: &Status) -> String {
         Status::Skipped => ("skipped", "null".to_string()),
         Status::Failed(e) => ("failed", json_str(e)),
     };
-    let fields: [String; 8] = match status {
+    let fields: [String; 10] = match status {
         Status::Done {
             report: r,
             seconds,
             memory,
+            passes,
             ..
         } => [
             r.width.to_string(),
@@ -382,17 +419,19 @@ fn record(job: &Job, status: &Status) -> String {
             r.negative.to_string(),
             format!("{seconds:.4}"),
             memory.to_string(),
+            super::passes::json(passes),
+            r.albedo_clamped.to_string(),
         ],
         _ => std::array::from_fn(|_| "null".to_string()),
     };
-    let [w, h, noisy, ff, nf, neg, secs, memory] = fields;
+    let [w, h, noisy, ff, nf, neg, secs, memory, passes, clamped] = fields;
     let notes = match status {
         Status::Done { notes, .. } => notes.iter().map(|n| json_str(n)).collect::<Vec<_>>(),
         _ => Vec::new(),
     };
     let notes = format!("[{}]", notes.join(", "));
     format!(
-        "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"seconds\": {secs}, \"memory_estimate\": {memory}, \"notes\": {notes}, \"status\": \"{kind}\", \"error\": {error}}}",
+        "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"passes\": {passes}, \"albedo_clamped\": {clamped}, \"seconds\": {secs}, \"memory_estimate\": {memory}, \"notes\": {notes}, \"status\": \"{kind}\", \"error\": {error}}}",
         json_str(&job.item.input.display().to_string()),
         json_str(&job.output.display().to_string())
     )
@@ -418,7 +457,22 @@ fn line(job: &Job, status: &Status, method: &Method) -> String {
         Status::Skipped => format!("awam: {input}: skipped, {output} is complete"),
         Status::Failed(e) => format!("awam: error: {e}"),
     };
-    if let Status::Done { notes, .. } = status {
+    if let Status::Done {
+        notes,
+        passes,
+        report,
+        ..
+    } = status
+    {
+        if !passes.is_empty() {
+            text.push_str(&format!("; {}", super::passes::summary(passes)));
+        }
+        if report.albedo_clamped > 0 {
+            text.push_str(&format!(
+                ", albedo clamped to [0, 1] in {} samples",
+                report.albedo_clamped
+            ));
+        }
         for n in notes {
             text.push_str(&format!("\nawam: note: {output}: {n}"));
         }
@@ -468,6 +522,15 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     if method.name() != "awam" && (args.mask.is_some() || args.firefly_mask.is_some()) {
         return Err(usage("--mask and --firefly-mask need --method awam"));
     }
+    args.passes.check()?;
+    if method.name() != "awam" {
+        if let Some(f) = args.passes.explicit().first() {
+            return Err(usage(format!(
+                "{f} applies to --method awam, not {}",
+                method.name()
+            )));
+        }
+    }
     let jobs = plan(args)?;
     build_pool(args.threads)?;
     let (max_memory, memory_source) = match args.max_memory {
@@ -509,7 +572,7 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     let slots: Vec<Mutex<Option<Status>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
     rayon::in_place_scope(|scope| {
         for (job, slot) in jobs.iter().zip(&slots) {
-            let need = frame_need(job, &method).and_then(|(need, pixels)| {
+            let need = frame_need(job, &method, args).and_then(|(need, pixels)| {
                 if need > max_memory {
                     Err(anyhow::anyhow!(
                         "can't denoise {}: it needs about {} of memory, more than {} ({memory_source}; set --max-memory to change it)",

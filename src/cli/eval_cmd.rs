@@ -2,6 +2,7 @@
 //! printing lives here; the work is in [`crate::eval`] (its metrics and figures).
 
 use super::args::EvalArgs;
+use super::batch::Item;
 use super::exit::usage;
 use super::files::check_format;
 use super::json::json_str;
@@ -19,6 +20,8 @@ use std::process::ExitCode;
 struct Row {
     input: PathBuf,
     spp: Option<u32>,
+    /// The render passes read for the input.
+    passes: Vec<io::PassUse>,
     cells: Vec<Cell>,
 }
 
@@ -96,23 +99,34 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
             )));
         }
     }
+    args.passes.check()?;
     build_pool(args.threads)?;
 
     let limits = io::Limits {
         max_pixels: args.max_pixels,
         max_bytes: memory_limit(args.max_memory),
     };
-    let reference = io::read_with(&args.reference, &limits)
+    let layer = args.passes.layer.as_deref();
+    let reference = io::read_layer(&args.reference, &limits, layer)
         .with_context(|| format!("can't read {}", args.reference.display()))?;
     let mut rows = Vec::new();
     for input in &args.inputs {
-        let decoded = io::read_with(input, &limits)
+        let decoded = io::read_layer(input, &limits, layer)
             .with_context(|| format!("can't read {}", input.display()))?;
+        let item = Item {
+            input: input.clone(),
+            frame: None,
+        };
+        let passes = io::read_passes(&decoded, &args.passes.spec(&item)?, &limits)
+            .with_context(|| format!("can't read the render passes of {}", input.display()))?;
+        // The one place the passes reach the comparison: `compare` does not take them yet
+        // (the lead adds `eval::compare_guided`); until then they are read and checked only.
         let cells = compare(&decoded, &reference, &methods, args.tune)
             .with_context(|| format!("can't score {}", input.display()))?;
         rows.push(Row {
             input: input.clone(),
             spp: spp_of(input),
+            passes: passes.used,
             cells,
         });
     }
@@ -315,6 +329,9 @@ fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
     s.push_str("\nparameters\n");
     for r in rows {
         let _ = writeln!(s, "{}:", name_of(&r.input));
+        if !r.passes.is_empty() {
+            let _ = writeln!(s, "  passes     {}", super::passes::summary(&r.passes));
+        }
         for c in r.cells.iter().skip(1) {
             let _ = writeln!(s, "  {:10} {}", c.method, c.params);
         }
@@ -335,7 +352,7 @@ fn json(rows: &[Row]) -> String {
     for r in rows {
         for c in &r.cells {
             recs.push(format!(
-                "  {{\"input\": {}, \"spp\": {}, \"method\": {}, \"params\": {}, \"mae\": {}, \"psnr\": {}, \"ssim\": {}, \"relmse\": {}, \"seconds\": {}}}",
+                "  {{\"input\": {}, \"spp\": {}, \"method\": {}, \"params\": {}, \"mae\": {}, \"psnr\": {}, \"ssim\": {}, \"relmse\": {}, \"seconds\": {}, \"passes\": {}}}",
                 json_str(&r.input.display().to_string()),
                 r.spp.map_or("null".into(), |v| v.to_string()),
                 json_str(&c.method),
@@ -344,7 +361,8 @@ fn json(rows: &[Row]) -> String {
                 json_num(c.scores.psnr),
                 json_num(c.scores.ssim),
                 c.scores.relmse.map_or("null".into(), json_num),
-                json_num(c.seconds)
+                json_num(c.seconds),
+                super::passes::json(if c.method == "awam" { &r.passes } else { &[] })
             ));
         }
     }

@@ -1,6 +1,6 @@
 //! The command line: the only code that knows argv. `args` turns the flags into the
 //! library's types once; one file per command runs it (`denoise_cmd`, `eval_cmd`,
-//! `diff_cmd`); errors become exit codes (`exit`). Not part of the library's API: public
+//! `diff_cmd`, `info_cmd`; `passes` reads the render-pass flags); errors become exit codes (`exit`). Not part of the library's API: public
 //! only for the binary (and `batch` for the fuzz targets).
 //!
 //! Exit codes: 0 success, 1 a file could not be read or written, 2 usage error (bad flag
@@ -13,7 +13,9 @@ mod diff_cmd;
 mod eval_cmd;
 mod exit;
 mod files;
+mod info_cmd;
 mod json;
+mod passes;
 mod resources;
 mod signals;
 
@@ -43,5 +45,6 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Denoise(args) => denoise_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Diff(args) => diff_cmd::run(&args),
+        Command::Info(args) => info_cmd::run(&args),
     }
 }

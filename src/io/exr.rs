@@ -1,13 +1,16 @@
 //! OpenEXR via the `exr` crate, used directly so that nothing is dropped: every layer,
 //! channel and attribute of the input is kept, and only the beauty channels change.
 //!
-//! The beauty is the first layer with `R`, `G`, `B` channels (plus `A` when present), or
-//! else the first with a `Y` channel (gray). Its samples may be half or float. Writing an
+//! The beauty is chosen among the file's channel groups and parts by the rules of
+//! [`super::layers`] (bare `R, G, B[, A]` or `Y` first, then Blender's `Noisy Image` and
+//! `Combined`, then a `beauty` part), or named with `--layer`. Its samples may be half or
+//! float. Writing an
 //! image that came from an EXR keeps each beauty channel's sample type (half stays half),
 //! the layer's compression (ZIP in place of a lossy one) and everything else in the file;
 //! a finite value beyond half's range is written as ±65504, not infinity. An EXR made from
 //! a PNG is one float layer with lossless ZIP compression (16 lines a block).
 
+use super::layers::{self, Group, PartView};
 use super::{atomic, check_size, Decoded, Footprint, Limits, Source};
 use crate::error::{Error, Result};
 use crate::image::{Image, Transfer};
@@ -35,13 +38,18 @@ pub enum SampleType {
 /// An EXR input with its beauty planes taken out; what the writer needs to put it back.
 #[derive(Clone, Debug)]
 pub struct ExrSource {
-    file: FlatImage,
-    layer: usize,
-    /// Indices into the layer's channel list: colour channels in R, G, B (or Y) order.
+    pub(crate) file: FlatImage,
+    /// The part the beauty is in.
+    pub(crate) layer: usize,
+    /// Indices into the part's channel list: colour channels in R, G, B (or Y) order.
     color: Vec<usize>,
     alpha: Option<usize>,
     types: Vec<SampleType>,
     substitutions: Vec<Substitution>,
+    /// The file's parts and channel groups, and which group is the beauty.
+    pub(crate) parts: Vec<PartView>,
+    pub(crate) groups: Vec<Group>,
+    pub(crate) beauty: usize,
 }
 
 impl ExrSource {
@@ -60,6 +68,16 @@ impl ExrSource {
     /// that their untouched channels come back exactly as decoded.
     pub fn substitutions(&self) -> &[Substitution] {
         &self.substitutions
+    }
+
+    /// The channel groups of the file ([`super::layers`]).
+    pub fn groups(&self) -> &[Group] {
+        &self.groups
+    }
+
+    /// The name of the beauty's channel group (empty for bare channels in an unnamed part).
+    pub fn beauty_name(&self) -> &str {
+        &self.groups[self.beauty].name
     }
 }
 
@@ -354,71 +372,62 @@ fn read_meta(path: &Path) -> Result<exr::meta::MetaData> {
     Ok(meta)
 }
 
-fn beauty_channels(list: &[exr::meta::attribute::ChannelDescription]) -> Option<(usize, bool)> {
-    let has = |n: &str| list.iter().any(|c| c.name.eq(n));
-    if has("R") && has("G") && has("B") {
-        Some((3, has("A")))
-    } else if has("Y") {
-        Some((1, has("A")))
-    } else {
-        None
-    }
+/// The parts of a file as the channel selection sees them.
+pub(crate) fn part_views(meta: &exr::meta::MetaData) -> Vec<PartView> {
+    meta.headers
+        .iter()
+        .map(|h| PartView {
+            name: h.own_attributes.layer_name.as_ref().map(|n| n.to_string()),
+            size: (h.layer_size.0, h.layer_size.1),
+            channels: h.channels.list.iter().map(|c| c.name.to_string()).collect(),
+        })
+        .collect()
 }
 
-/// What reading the file and writing it back takes, from its headers.
-fn footprint_of(meta: &exr::meta::MetaData) -> Result<Footprint> {
+/// Bytes every channel of every part takes as stored, and the block buffers reading or
+/// writing the file holds besides.
+fn stored_bytes(meta: &exr::meta::MetaData) -> (u64, u64) {
     let threads = rayon::current_num_threads() as u64;
     let mut stored: u64 = 0;
     let mut overhead: u64 = 0;
-    let mut beauty: Option<(usize, usize, usize, bool, u64)> = None;
-    for pass in 0..2 {
-        for h in meta.headers.iter() {
-            let list = &h.channels.list;
-            if pass == 0 {
-                let (w, hh) = (h.layer_size.0 as u64, h.layer_size.1 as u64);
-                for c in list.iter() {
-                    let (sx, sy) = (c.sampling.0.max(1) as u64, c.sampling.1.max(1) as u64);
-                    let n = w.div_ceil(sx).saturating_mul(hh.div_ceil(sy));
-                    stored = stored
-                        .saturating_add(n.saturating_mul(c.sample_type.bytes_per_sample() as u64));
-                }
-                // The offset table, and the blocks being decompressed or compressed in
-                // parallel (raw and compressed, several queued per thread), plus each
-                // thread's codec tables (PIZ's and DWA's Huffman tables are near 1 MiB).
-                overhead = overhead
-                    .saturating_add((h.chunk_count as u64).saturating_mul(8))
-                    .saturating_add(
-                        (h.max_block_byte_size() as u64).saturating_mul(4 * (threads + 2)),
-                    )
-                    .saturating_add((threads + 1) << 20);
-            }
-            if beauty.is_some() {
-                continue;
-            }
-            let found = match beauty_channels(list) {
-                Some((3, a)) => Some((3, a)),
-                Some((1, a)) if pass == 1 => Some((1, a)),
-                _ => None,
-            };
-            if let Some((n, a)) = found {
-                let names: &[&str] = if n == 3 {
-                    &["R", "G", "B", "A"]
-                } else {
-                    &["Y", "A"]
-                };
-                let beauty_stored: u64 = list
-                    .iter()
-                    .filter(|c| names.iter().any(|&m| c.name.eq(m)))
-                    .map(|c| c.sample_type.bytes_per_sample() as u64)
-                    .sum::<u64>()
-                    * h.layer_size.0 as u64
-                    * h.layer_size.1 as u64;
-                beauty = Some((h.layer_size.0, h.layer_size.1, n, a, beauty_stored));
-            }
+    for h in meta.headers.iter() {
+        let (w, hh) = (h.layer_size.0 as u64, h.layer_size.1 as u64);
+        for c in h.channels.list.iter() {
+            let (sx, sy) = (c.sampling.0.max(1) as u64, c.sampling.1.max(1) as u64);
+            let n = w.div_ceil(sx).saturating_mul(hh.div_ceil(sy));
+            stored =
+                stored.saturating_add(n.saturating_mul(c.sample_type.bytes_per_sample() as u64));
         }
+        // The offset table, and the blocks being decompressed or compressed in parallel
+        // (raw and compressed, several queued per thread), plus each thread's codec tables
+        // (PIZ's and DWA's Huffman tables are near 1 MiB).
+        overhead = overhead
+            .saturating_add((h.chunk_count as u64).saturating_mul(8))
+            .saturating_add((h.max_block_byte_size() as u64).saturating_mul(4 * (threads + 2)))
+            .saturating_add((threads + 1) << 20);
     }
-    let (width, height, color_channels, has_alpha, beauty_stored) =
-        beauty.ok_or_else(|| Error::Unsupported("no layer with R, G, B or Y channels".into()))?;
+    (stored, overhead)
+}
+
+/// What reading the file and writing it back takes, from its headers, with the beauty
+/// chosen as [`layers::beauty`] does (`layer` names it).
+fn footprint_of(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Footprint> {
+    let (stored, overhead) = stored_bytes(meta);
+    let parts = part_views(meta);
+    let groups = layers::groups(&parts);
+    let b = layers::beauty(&parts, &groups, layer)?;
+    let h = &meta.headers[b.part];
+    let list = &h.channels.list;
+    let (width, height) = (h.layer_size.0, h.layer_size.1);
+    let beauty_stored: u64 = b
+        .color
+        .iter()
+        .chain(b.alpha.iter())
+        .map(|&i| list[i].sample_type.bytes_per_sample() as u64)
+        .sum::<u64>()
+        * width as u64
+        * height as u64;
+    let (color_channels, has_alpha) = (b.color.len(), b.alpha.is_some());
     let planes = (color_channels + usize::from(has_alpha)) as u64;
     let beauty_f32 = planes.saturating_mul(4 * width as u64 * height as u64);
     // Reading holds every channel as stored plus the float beauty planes; writing adds the
@@ -438,12 +447,26 @@ fn footprint_of(meta: &exr::meta::MetaData) -> Result<Footprint> {
 
 /// The memory `read` and `write` need for an EXR file, from its headers.
 pub fn footprint(path: &Path) -> Result<Footprint> {
-    footprint_of(&read_meta(path)?)
+    footprint_layer(path, None)
+}
+
+/// [`footprint`] with the beauty named by `layer` (a channel group or part).
+pub fn footprint_layer(path: &Path, layer: Option<&str>) -> Result<Footprint> {
+    footprint_of(&read_meta(path)?, layer)
+}
+
+/// The headers of an EXR file, checked (see [`read_with`]): what `awam info` shows.
+pub(crate) fn header(path: &Path) -> Result<exr::meta::MetaData> {
+    read_meta(path)
 }
 
 /// Reads an EXR file, refusing before any pixel is decoded when it exceeds `limits`.
 pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
-    let meta = read_meta(path)?;
+    read_layer(path, limits, None)
+}
+
+/// Checks the pixel limit over every part of a file.
+fn check_pixels(meta: &exr::meta::MetaData, limits: &Limits) -> Result<()> {
     let mut total: u64 = 0;
     for h in meta.headers.iter() {
         check_size(h.layer_size.0, h.layer_size.1, limits.max_pixels)?;
@@ -458,10 +481,34 @@ pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
             limit: limits.max_pixels,
         });
     }
-    let fp = footprint_of(&meta)?;
+    Ok(())
+}
+
+/// Reads an EXR file with the beauty named by `layer` (a channel group or part; `None`:
+/// by the rules of [`super::layers`]), refusing before any pixel is decoded when it exceeds
+/// `limits`.
+pub fn read_layer(path: &Path, limits: &Limits, layer: Option<&str>) -> Result<Decoded> {
+    let meta = read_meta(path)?;
+    check_pixels(&meta, limits)?;
+    let fp = footprint_of(&meta, layer)?;
     limits.check(fp.decoded_bytes)?;
     drop(meta);
-    let file: FlatImage = exr::prelude::read()
+    from_flat(decode(path)?, layer)
+}
+
+/// Every channel of every part of a file, as stored, for reading a render pass from a file
+/// of its own; refused before decoding when it exceeds `limits`.
+pub(crate) fn read_all(path: &Path, limits: &Limits) -> Result<FlatImage> {
+    let meta = read_meta(path)?;
+    check_pixels(&meta, limits)?;
+    let (stored, overhead) = stored_bytes(&meta);
+    limits.check(stored.saturating_add(overhead))?;
+    drop(meta);
+    decode(path)
+}
+
+fn decode(path: &Path) -> Result<FlatImage> {
+    exr::prelude::read()
         .no_deep_data()
         .largest_resolution_level()
         .all_channels()
@@ -469,8 +516,7 @@ pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
         .all_attributes()
         .pedantic()
         .from_file(path)
-        .map_err(exr_err)?;
-    from_flat(file)
+        .map_err(exr_err)
 }
 
 /// Reads an EXR file (see [`read_with`]), with a pixel limit only.
@@ -484,23 +530,21 @@ pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
     )
 }
 
-fn find_beauty(file: &FlatImage) -> Option<(usize, Vec<usize>, Option<usize>)> {
-    let index = |layer: &Layer<AnyChannels<FlatSamples>>, name: &str| {
-        layer.channel_data.list.iter().position(|c| c.name.eq(name))
-    };
-    for (li, layer) in file.layer_data.iter().enumerate() {
-        if let (Some(r), Some(g), Some(b)) =
-            (index(layer, "R"), index(layer, "G"), index(layer, "B"))
-        {
-            return Some((li, vec![r, g, b], index(layer, "A")));
-        }
-    }
-    for (li, layer) in file.layer_data.iter().enumerate() {
-        if let Some(y) = index(layer, "Y") {
-            return Some((li, vec![y], index(layer, "A")));
-        }
-    }
-    None
+/// The parts of a decoded file as the channel selection sees them.
+pub(crate) fn flat_views(file: &FlatImage) -> Vec<PartView> {
+    file.layer_data
+        .iter()
+        .map(|l| PartView {
+            name: l.attributes.layer_name.as_ref().map(|n| n.to_string()),
+            size: (l.size.0, l.size.1),
+            channels: l
+                .channel_data
+                .list
+                .iter()
+                .map(|c| c.name.to_string())
+                .collect(),
+        })
+        .collect()
 }
 
 fn stored_type(s: &FlatSamples) -> exr::meta::attribute::SampleType {
@@ -512,7 +556,7 @@ fn stored_type(s: &FlatSamples) -> exr::meta::attribute::SampleType {
 }
 
 /// Takes the beauty planes out of a decoded EXR.
-fn from_flat(mut file: FlatImage) -> Result<Decoded> {
+fn from_flat(mut file: FlatImage, layer_name: Option<&str>) -> Result<Decoded> {
     let mut substitutions = Vec::new();
     for layer in file.layer_data.iter_mut() {
         // The exr crate writes the blocks of a random-order layer as they finish
@@ -537,8 +581,10 @@ fn from_flat(mut file: FlatImage) -> Result<Decoded> {
             });
         }
     }
-    let (layer, color, alpha) = find_beauty(&file)
-        .ok_or_else(|| Error::Unsupported("no layer with R, G, B or Y channels".into()))?;
+    let parts = flat_views(&file);
+    let groups = layers::groups(&parts);
+    let pick = layers::beauty(&parts, &groups, layer_name)?;
+    let (layer, color, alpha) = (pick.part, pick.color, pick.alpha);
     let l = &mut file.layer_data[layer];
     let (w, h) = (l.size.0, l.size.1);
     let mut types = Vec::new();
@@ -578,6 +624,9 @@ fn from_flat(mut file: FlatImage) -> Result<Decoded> {
             alpha,
             types,
             substitutions,
+            parts,
+            groups,
+            beauty: pick.group,
         })),
     })
 }

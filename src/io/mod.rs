@@ -23,7 +23,11 @@
 
 pub mod atomic;
 pub mod exr;
+pub mod layers;
+pub mod passes;
 pub mod png;
+
+pub use passes::{read_passes, NormalRange, PassKind, PassSource, PassSpec, PassUse, Passes};
 
 use crate::error::{Error, Result};
 use crate::image::Image;
@@ -271,7 +275,7 @@ fn check_regular(path: &Path) -> Result<()> {
 }
 
 /// Checks that `path` is a regular file whose content is the format its name says.
-fn check_input(path: &Path) -> Result<Format> {
+pub(crate) fn check_input(path: &Path) -> Result<Format> {
     let want = Format::from_path(path)?;
     check_regular(path)?;
     let mut head = [0u8; 8];
@@ -312,18 +316,176 @@ pub fn read(path: &Path, max_pixels: u64) -> Result<Decoded> {
 /// more than `limits.max_pixels` pixels ([`Error::TooLarge`]) or its [`Footprint`] is above
 /// `limits.max_bytes` ([`Error::NeedsMemory`]).
 pub fn read_with(path: &Path, limits: &Limits) -> Result<Decoded> {
+    read_layer(path, limits, None)
+}
+
+/// [`read_with`], with the beauty of an EXR named by `layer`: a channel group (by its full
+/// name or its last component) or a part ([`layers`]); `None` chooses it by the rules of
+/// [`layers`]. A PNG has one layer; naming one is an error.
+pub fn read_layer(path: &Path, limits: &Limits, layer: Option<&str>) -> Result<Decoded> {
     match check_input(path)? {
-        Format::Png => png::read_with(path, limits),
-        Format::Exr => exr::read_with(path, limits),
+        Format::Png => {
+            no_layer_in_png(layer)?;
+            png::read_with(path, limits)
+        }
+        Format::Exr => exr::read_layer(path, limits, layer),
+    }
+}
+
+fn no_layer_in_png(layer: Option<&str>) -> Result<()> {
+    match layer {
+        Some(l) => Err(Error::Mismatch(format!(
+            "--layer '{l}': a PNG has one layer and no channel groups"
+        ))),
+        None => Ok(()),
     }
 }
 
 /// The beauty image's size and layout, and the memory reading and writing back the file
 /// takes, from its header alone.
 pub fn footprint(path: &Path) -> Result<Footprint> {
+    footprint_layer(path, None)
+}
+
+/// [`footprint`] with the beauty named by `layer` (see [`read_layer`]).
+pub fn footprint_layer(path: &Path, layer: Option<&str>) -> Result<Footprint> {
     match check_input(path)? {
-        Format::Png => png::footprint(path),
-        Format::Exr => exr::footprint(path),
+        Format::Png => {
+            no_layer_in_png(layer)?;
+            png::footprint(path)
+        }
+        Format::Exr => exr::footprint_layer(path, layer),
+    }
+}
+
+/// One part of a file, for [`info`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PartInfo {
+    /// The part's name, if it has one.
+    pub name: Option<String>,
+    /// Width of its data window.
+    pub width: usize,
+    /// Height of its data window.
+    pub height: usize,
+    /// Its compression (`ZIP`, `PIZ`, …; `PNG` for a PNG).
+    pub compression: String,
+    /// `scan lines`, `tiles 64x64`, or for a PNG its bit depth.
+    pub blocks: String,
+}
+
+/// One channel group of a file, for [`info`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct GroupInfo {
+    /// Its name ([`layers::Group::name`]).
+    pub name: String,
+    /// Index of its part in [`FileInfo::parts`].
+    pub part: usize,
+    /// Its channels: the name after the group's prefix, and the sample type (`half`,
+    /// `float`, `uint`, or `8-bit`/`16-bit` for a PNG).
+    pub channels: Vec<(String, String)>,
+}
+
+/// What a file holds and what awam would make of it, from its header alone: `awam info`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FileInfo {
+    /// The file's format.
+    pub format: Format,
+    /// Its parts (one for a single-part EXR and for a PNG).
+    pub parts: Vec<PartInfo>,
+    /// Its channel groups, in file order.
+    pub groups: Vec<GroupInfo>,
+    /// The beauty's group name, or why none can be chosen.
+    pub beauty: std::result::Result<String, String>,
+    /// The passes [`PassSource::Auto`] would read, with their group names.
+    pub passes: Vec<(PassKind, String)>,
+}
+
+/// What `path` holds: its parts, channel groups with their sample types, the beauty
+/// [`read_layer`] would choose with `layer`, and the passes [`PassSpec::AUTO`] would read.
+pub fn info(path: &Path, layer: Option<&str>) -> Result<FileInfo> {
+    match check_input(path)? {
+        Format::Png => {
+            let fp = png::footprint(path)?;
+            let (names, bits) = png::layout(path)?;
+            let bits = format!("{bits}-bit");
+            Ok(FileInfo {
+                format: Format::Png,
+                parts: vec![PartInfo {
+                    name: None,
+                    width: fp.width,
+                    height: fp.height,
+                    compression: "PNG".into(),
+                    blocks: bits.clone(),
+                }],
+                groups: vec![GroupInfo {
+                    name: String::new(),
+                    part: 0,
+                    channels: names.iter().map(|n| (n.to_string(), bits.clone())).collect(),
+                }],
+                beauty: no_layer_in_png(layer)
+                    .map(|_| String::new())
+                    .map_err(|e| e.to_string()),
+                passes: Vec::new(),
+            })
+        }
+        Format::Exr => {
+            let meta = exr::header(path)?;
+            let views = exr::part_views(&meta);
+            let groups = layers::groups(&views);
+            let beauty = layers::beauty(&views, &groups, layer);
+            let passes = PassKind::ALL
+                .iter()
+                .filter_map(|&k| {
+                    let b = beauty.as_ref().ok().map(|b| b.group);
+                    passes::auto_group(k, &views, &groups, b).map(|g| (k, groups[g].name.clone()))
+                })
+                .collect();
+            let parts = meta
+                .headers
+                .iter()
+                .zip(&views)
+                .map(|(h, v)| PartInfo {
+                    name: v.name.clone(),
+                    width: v.size.0,
+                    height: v.size.1,
+                    compression: exr::compression_name(h.compression).into(),
+                    blocks: match h.blocks {
+                        ::exr::meta::BlockDescription::ScanLines => "scan lines".into(),
+                        ::exr::meta::BlockDescription::Tiles(t) => {
+                            format!("tiles {}x{}", t.tile_size.0, t.tile_size.1)
+                        }
+                    },
+                })
+                .collect();
+            let groups_info = groups
+                .iter()
+                .map(|g| GroupInfo {
+                    name: g.name.clone(),
+                    part: g.part,
+                    channels: g
+                        .channels
+                        .iter()
+                        .map(|(s, i)| {
+                            let t = match meta.headers[g.part].channels.list[*i].sample_type {
+                                ::exr::meta::attribute::SampleType::F16 => "half",
+                                ::exr::meta::attribute::SampleType::F32 => "float",
+                                ::exr::meta::attribute::SampleType::U32 => "uint",
+                            };
+                            (s.clone(), t.to_string())
+                        })
+                        .collect(),
+                })
+                .collect();
+            Ok(FileInfo {
+                format: Format::Exr,
+                parts,
+                groups: groups_info,
+                beauty: beauty
+                    .map(|b| groups[b.group].name.clone())
+                    .map_err(|e| e.to_string()),
+                passes,
+            })
+        }
     }
 }
 

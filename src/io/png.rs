@@ -55,6 +55,21 @@ fn footprint_of(decoder: &PngDecoder<BufReader<File>>) -> Footprint {
     }
 }
 
+/// The channel names (`R, G, B[, A]` or `Y[, A]`) and bits per sample of a PNG file,
+/// from its header.
+pub(crate) fn layout(path: &Path) -> Result<(Vec<&'static str>, u8)> {
+    let d = decoder(path)?;
+    let color = d.color_type();
+    let names = match (color.has_color(), color.has_alpha()) {
+        (true, true) => vec!["R", "G", "B", "A"],
+        (true, false) => vec!["R", "G", "B"],
+        (false, true) => vec!["Y", "A"],
+        (false, false) => vec!["Y"],
+    };
+    let bits = 8 * color.bytes_per_pixel() / color.channel_count();
+    Ok((names, bits))
+}
+
 /// The memory `read` and `write` need for a PNG file, from its header.
 pub fn footprint(path: &Path) -> Result<Footprint> {
     Ok(footprint_of(&decoder(path)?))

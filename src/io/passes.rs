@@ -1,0 +1,653 @@
+//! Render passes beside the beauty: albedo, normal and depth, from channel groups of the
+//! input EXR or from files of their own (EXR or PNG), into the library's [`Guides`].
+//!
+//! Where a pass comes from is a [`PassSource`]: found by name ([`PassSource::Auto`], the
+//! names of [`super::layers::ALBEDO_NAMES`], [`super::layers::NORMAL_NAMES`] and
+//! [`super::layers::DEPTH_NAMES`], matched against each group's last component), a group
+//! named by the user, or a file. A group's channels are read as `R, G, B`, `X, Y, Z` or
+//! their lower-case forms (normals try `X, Y, Z` first); depth is a group's one channel, or
+//! its `Z`. A pass named explicitly that is not there is an error listing the file's groups;
+//! a pass of another size than the beauty's is an error.
+//!
+//! Normals may be in any space and of any length; a zero vector means "no surface". A
+//! normal pass stored in [0, 1] (appleseed writes n·0.5 + 0.5) is recognised when no
+//! component anywhere is negative and at least 90% of the non-zero vectors have unit
+//! length after 2n − 1 (within 0.05), more than have unit length as stored: it is read as
+//! 2n − 1, and a note says so. A pass with no negative component that fits neither reading
+//! is refused ([`NormalRange`] forces one). Non-finite normals become zero vectors (no
+//! surface), with a note.
+//!
+//! Albedo is linear reflectance: an EXR's values are passed on as stored (the library
+//! clamps them to [0, 1] and counts the clamped samples), a PNG's are decoded from sRGB;
+//! NaN albedo samples become 0, with a note. A PNG normal map is read as values in [0, 1]
+//! (no sRGB curve) and goes through the range rule above.
+
+use super::exr::{flat_views, read_all};
+use super::layers::{self, Group, PartView, ALBEDO_NAMES, DEPTH_NAMES, NORMAL_NAMES};
+use super::{check_input, Decoded, Format, Limits, Source};
+use crate::error::{Error, Result};
+use crate::guides::Guides;
+use exr::prelude::FlatSamples;
+use std::path::{Path, PathBuf};
+
+/// Which pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PassKind {
+    /// Albedo (3 channels).
+    Albedo,
+    /// Normal (3 channels).
+    Normal,
+    /// Depth (1 channel); read and reported, not used by the denoiser.
+    Depth,
+}
+
+impl PassKind {
+    /// All kinds, in the order they are reported.
+    pub const ALL: [PassKind; 3] = [PassKind::Albedo, PassKind::Normal, PassKind::Depth];
+
+    /// `albedo`, `normal` or `depth`.
+    pub fn name(self) -> &'static str {
+        match self {
+            PassKind::Albedo => "albedo",
+            PassKind::Normal => "normal",
+            PassKind::Depth => "depth",
+        }
+    }
+
+    /// The group names [`PassSource::Auto`] looks for, in order of preference.
+    pub fn names(self) -> &'static [&'static str] {
+        match self {
+            PassKind::Albedo => &ALBEDO_NAMES,
+            PassKind::Normal => &NORMAL_NAMES,
+            PassKind::Depth => &DEPTH_NAMES,
+        }
+    }
+
+    /// The channel name sets a group of this kind is read from, in order of preference.
+    fn sets(self) -> &'static [[&'static str; 3]] {
+        match self {
+            PassKind::Albedo => &[
+                ["R", "G", "B"],
+                ["r", "g", "b"],
+                ["X", "Y", "Z"],
+                ["x", "y", "z"],
+            ],
+            PassKind::Normal => &[
+                ["X", "Y", "Z"],
+                ["x", "y", "z"],
+                ["R", "G", "B"],
+                ["r", "g", "b"],
+            ],
+            PassKind::Depth => &[],
+        }
+    }
+
+    /// The channels of `group` this pass reads, if it has them.
+    fn channels(self, group: &Group) -> Option<Vec<usize>> {
+        match self {
+            PassKind::Depth => {
+                if group.channels.len() == 1 {
+                    return Some(vec![group.channels[0].1]);
+                }
+                ["Z", "z", "T", "V", "Y", "R"]
+                    .iter()
+                    .find_map(|c| group.index(c))
+                    .map(|i| vec![i])
+            }
+            _ => group.find_set(self.sets()).map(|s| s.to_vec()),
+        }
+    }
+
+    /// `R, G, B` / `X, Y, Z` / `one channel (Z)`: what a group needs, for messages.
+    fn wants(self) -> &'static str {
+        match self {
+            PassKind::Albedo => "R, G, B (or X, Y, Z)",
+            PassKind::Normal => "X, Y, Z (or R, G, B)",
+            PassKind::Depth => "one channel, or Z",
+        }
+    }
+}
+
+/// Where one pass comes from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PassSource {
+    /// Found in the input by the usual names, if there.
+    Auto,
+    /// Not used.
+    Off,
+    /// A channel group of the input, by its full name or its last component.
+    Group(String),
+    /// A file (EXR or PNG) holding the pass.
+    File(PathBuf),
+}
+
+/// How a normal pass's values are to be read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NormalRange {
+    /// Decided from the values (see the module's documentation).
+    #[default]
+    Auto,
+    /// As stored, components in any range.
+    Signed,
+    /// Stored as n·0.5 + 0.5, read as 2n − 1.
+    Unsigned,
+}
+
+/// Where every pass comes from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PassSpec {
+    /// The albedo's source.
+    pub albedo: PassSource,
+    /// The normal's source.
+    pub normal: PassSource,
+    /// The depth's source.
+    pub depth: PassSource,
+    /// How normals are stored.
+    pub normal_range: NormalRange,
+}
+
+impl PassSpec {
+    /// Every pass found by name ([`PassSource::Auto`]).
+    pub const AUTO: PassSpec = PassSpec {
+        albedo: PassSource::Auto,
+        normal: PassSource::Auto,
+        depth: PassSource::Auto,
+        normal_range: NormalRange::Auto,
+    };
+
+    /// No pass.
+    pub const NONE: PassSpec = PassSpec {
+        albedo: PassSource::Off,
+        normal: PassSource::Off,
+        depth: PassSource::Off,
+        normal_range: NormalRange::Auto,
+    };
+
+    /// The source of `kind`.
+    pub fn source(&self, kind: PassKind) -> &PassSource {
+        match kind {
+            PassKind::Albedo => &self.albedo,
+            PassKind::Normal => &self.normal,
+            PassKind::Depth => &self.depth,
+        }
+    }
+
+    /// Whether any pass is named explicitly (a group or a file).
+    pub fn any_explicit(&self) -> bool {
+        PassKind::ALL.iter().any(|&k| {
+            matches!(
+                self.source(k),
+                PassSource::Group(_) | PassSource::File(_)
+            )
+        })
+    }
+}
+
+/// One pass that was read, and where from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PassUse {
+    /// Which pass.
+    pub kind: PassKind,
+    /// The channel group it was read from (in the input, or in `file`).
+    pub group: String,
+    /// The file it was read from, when not the input.
+    pub file: Option<PathBuf>,
+}
+
+impl std::fmt::Display for PassUse {
+    /// `ViewLayer.Denoising Albedo`, `file n.exr`, `file passes.exr (N)`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.file {
+            None => write!(f, "{}", self.group),
+            Some(p) if self.group.is_empty() => write!(f, "file {}", p.display()),
+            Some(p) => write!(f, "file {} ({})", p.display(), self.group),
+        }
+    }
+}
+
+/// The passes of one frame.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Passes {
+    /// Albedo and normal, for [`crate::denoise_guided`].
+    pub guides: Guides,
+    /// Depth, one plane, if read.
+    pub depth: Option<Vec<f32>>,
+    /// What was read and where from, in [`PassKind::ALL`] order.
+    pub used: Vec<PassUse>,
+    /// What the user should know about how the passes were read ([0, 1] normals, NaN).
+    pub notes: Vec<String>,
+}
+
+/// One pass's planes as read, before any interpretation.
+struct Raw {
+    planes: Vec<Vec<f32>>,
+    size: (usize, usize),
+    used: PassUse,
+    /// Whether the values came from a PNG (0–255 scale, sRGB-encoded for colour).
+    png: bool,
+}
+
+/// Reads the passes of `spec` for the frame `decoded` (its EXR's groups, or files),
+/// refusing a file pass above `limits`.
+pub fn read_passes(decoded: &Decoded, spec: &PassSpec, limits: &Limits) -> Result<Passes> {
+    let (w, h) = (decoded.image.width, decoded.image.height);
+    let mut out = Passes::default();
+    for kind in PassKind::ALL {
+        let raw = match spec.source(kind) {
+            PassSource::Off => None,
+            PassSource::Auto => match &decoded.source {
+                Source::Exr(s) => auto_group(kind, &s.parts, &s.groups, Some(s.beauty))
+                    .map(|g| from_group(kind, &s.file, &s.groups[g], None))
+                    .transpose()?,
+                Source::Png { .. } => None,
+            },
+            PassSource::Group(q) => match &decoded.source {
+                Source::Exr(s) => {
+                    let g = named_group(kind, q, &s.parts, &s.groups, Some(s.beauty))?;
+                    Some(from_group(kind, &s.file, &s.groups[g], None)?)
+                }
+                Source::Png { .. } => {
+                    return Err(Error::Mismatch(format!(
+                        "--{} '{q}': a PNG has no channel groups; give the pass as a file",
+                        kind.name()
+                    )))
+                }
+            },
+            PassSource::File(p) => Some(from_file(kind, p, limits)?),
+        };
+        let Some(raw) = raw else { continue };
+        if raw.size != (w, h) {
+            return Err(Error::Mismatch(format!(
+                "the {} pass ({}) is {}x{}; the image is {w}x{h}",
+                kind.name(),
+                raw.used,
+                raw.size.0,
+                raw.size.1
+            )));
+        }
+        let used = raw.used.clone();
+        match kind {
+            PassKind::Albedo => {
+                out.guides.albedo = Some(albedo(raw, &mut out.notes));
+            }
+            PassKind::Normal => {
+                out.guides.normal = Some(normal(raw, spec.normal_range, &mut out.notes)?);
+            }
+            PassKind::Depth => {
+                let mut planes = raw.planes;
+                out.depth = planes.pop();
+            }
+        }
+        out.used.push(used);
+    }
+    Ok(out)
+}
+
+/// The group [`PassSource::Auto`] takes for `kind` among `groups`: the first name of
+/// [`PassKind::names`] that some group (other than the beauty, with the channels the pass
+/// needs) matches; among several, one beside the beauty.
+pub fn auto_group(
+    kind: PassKind,
+    parts: &[PartView],
+    groups: &[Group],
+    beauty: Option<usize>,
+) -> Option<usize> {
+    for name in kind.names() {
+        let found: Vec<usize> = layers::matching(groups, name)
+            .into_iter()
+            .filter(|&g| Some(g) != beauty && kind.channels(&groups[g]).is_some())
+            .collect();
+        if let Some(g) = closest(&found, groups, beauty) {
+            return Some(g);
+        }
+    }
+    if kind == PassKind::Depth {
+        // Arnold's and many renderers' bare Z beside the beauty's R, G, B
+        if let Some(b) = beauty {
+            if groups[b].index("Z").is_some() {
+                return Some(b);
+            }
+        }
+    }
+    let _ = parts;
+    None
+}
+
+/// The parent of a group name (`ViewLayer` for `ViewLayer.Combined`).
+fn parent(name: &str) -> &str {
+    name.rsplit_once('.').map_or("", |(p, _)| p)
+}
+
+/// Of `found`, the group closest to the beauty: same parent, then same part, then the first.
+fn closest(found: &[usize], groups: &[Group], beauty: Option<usize>) -> Option<usize> {
+    let b = beauty.map(|b| &groups[b]);
+    found
+        .iter()
+        .copied()
+        .min_by_key(|&g| match b {
+            Some(b) if parent(&groups[g].name) == parent(&b.name) && groups[g].part == b.part => 0,
+            Some(b) if groups[g].part == b.part => 1,
+            _ => 2,
+        })
+}
+
+/// The group the user named for `kind`.
+fn named_group(
+    kind: PassKind,
+    query: &str,
+    _parts: &[PartView],
+    groups: &[Group],
+    beauty: Option<usize>,
+) -> Result<usize> {
+    let found: Vec<usize> = layers::matching(groups, query)
+        .into_iter()
+        .filter(|&g| Some(g) != beauty || kind == PassKind::Depth)
+        .collect();
+    if found.is_empty() {
+        return Err(Error::Mismatch(format!(
+            "--{} '{query}': no such channel group; the file has {}",
+            kind.name(),
+            layers::list(groups)
+        )));
+    }
+    let usable: Vec<usize> = found
+        .iter()
+        .copied()
+        .filter(|&g| kind.channels(&groups[g]).is_some())
+        .collect();
+    if usable.is_empty() {
+        return Err(Error::Mismatch(format!(
+            "--{} '{query}': {} has not the channels of a {} pass ({})",
+            kind.name(),
+            found
+                .iter()
+                .map(|&g| groups[g].describe())
+                .collect::<Vec<_>>()
+                .join(", "),
+            kind.name(),
+            kind.wants()
+        )));
+    }
+    let best = closest(&usable, groups, beauty).expect("usable is not empty");
+    let rank = |g: usize| {
+        let b = beauty.map(|b| &groups[b]);
+        match b {
+            Some(b) if parent(&groups[g].name) == parent(&b.name) && groups[g].part == b.part => 0,
+            Some(b) if groups[g].part == b.part => 1,
+            _ => 2,
+        }
+    };
+    let tied: Vec<usize> = usable
+        .iter()
+        .copied()
+        .filter(|&g| rank(g) == rank(best))
+        .collect();
+    if tied.len() > 1 {
+        return Err(Error::Mismatch(format!(
+            "--{} '{query}' names several channel groups: {}; give the full name",
+            kind.name(),
+            tied.iter()
+                .map(|&g| groups[g].display())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    Ok(best)
+}
+
+/// Copies a group's channels out of a decoded file as float planes.
+fn from_group(
+    kind: PassKind,
+    file: &exr::image::FlatImage,
+    group: &Group,
+    path: Option<&Path>,
+) -> Result<Raw> {
+    let idx = kind.channels(group).ok_or_else(|| {
+        Error::Mismatch(format!(
+            "{} has not the channels of a {} pass ({})",
+            group.describe(),
+            kind.name(),
+            kind.wants()
+        ))
+    })?;
+    let layer = &file.layer_data[group.part];
+    let mut planes = Vec::with_capacity(idx.len());
+    for i in idx {
+        let ch = &layer.channel_data.list[i];
+        if ch.sampling != exr::math::Vec2(1, 1) {
+            return Err(Error::Unsupported(format!(
+                "subsampled channel {} in the {} pass",
+                ch.name,
+                kind.name()
+            )));
+        }
+        planes.push(match &ch.sample_data {
+            FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
+            FlatSamples::F32(v) => v.clone(),
+            FlatSamples::U32(_) => {
+                return Err(Error::Unsupported(format!(
+                    "32-bit integer channel {} as the {} pass",
+                    ch.name,
+                    kind.name()
+                )))
+            }
+        });
+    }
+    Ok(Raw {
+        planes,
+        size: (layer.size.0, layer.size.1),
+        used: PassUse {
+            kind,
+            group: group.name.clone(),
+            file: path.map(Path::to_path_buf),
+        },
+        png: false,
+    })
+}
+
+/// Reads a pass from a file of its own: in an EXR the group named like the pass, else a
+/// bare group with its channels, else the file's beauty, else its only usable group.
+fn from_file(kind: PassKind, path: &Path, limits: &Limits) -> Result<Raw> {
+    let context = |e: Error| match e {
+        Error::Io(io) => Error::Io(std::io::Error::new(
+            io.kind(),
+            format!("can't read the {} pass {}: {io}", kind.name(), path.display()),
+        )),
+        Error::Decode(m) => Error::Decode(format!(
+            "can't read the {} pass {}: {m}",
+            kind.name(),
+            path.display()
+        )),
+        other => other,
+    };
+    match check_input(path).map_err(context)? {
+        Format::Png => {
+            let d = super::png::read_with(path, limits).map_err(context)?;
+            let mut planes = d.image.color;
+            if planes.len() == 1 {
+                planes = vec![planes[0].clone(), planes[0].clone(), planes.remove(0)];
+            }
+            if kind == PassKind::Depth {
+                planes.truncate(1);
+            }
+            Ok(Raw {
+                planes,
+                size: (d.image.width, d.image.height),
+                used: PassUse {
+                    kind,
+                    group: String::new(),
+                    file: Some(path.to_path_buf()),
+                },
+                png: true,
+            })
+        }
+        Format::Exr => {
+            let file = read_all(path, limits).map_err(context)?;
+            let parts = flat_views(&file);
+            let groups = layers::groups(&parts);
+            let usable = |g: &usize| kind.channels(&groups[*g]).is_some();
+            let pick = auto_group(kind, &parts, &groups, None)
+                .or_else(|| {
+                    (0..groups.len()).find(|g| groups[*g].is_bare(&parts) && usable(g))
+                })
+                .or_else(|| {
+                    layers::beauty(&parts, &groups, None)
+                        .ok()
+                        .map(|b| b.group)
+                        .filter(usable)
+                })
+                .or_else(|| (0..groups.len()).find(usable))
+                .ok_or_else(|| {
+                    Error::Mismatch(format!(
+                        "the {} pass {} has no group with {}; it has {}",
+                        kind.name(),
+                        path.display(),
+                        kind.wants(),
+                        layers::list(&groups)
+                    ))
+                })?;
+            let mut raw = from_group(kind, &file, &groups[pick], Some(path))?;
+            if groups.len() == 1 {
+                raw.used.group = String::new();
+            }
+            Ok(raw)
+        }
+    }
+}
+
+/// Albedo as linear reflectance: a PNG's decoded from sRGB, NaN set to 0.
+fn albedo(raw: Raw, notes: &mut Vec<String>) -> Vec<Vec<f32>> {
+    let mut planes = raw.planes;
+    let mut nan = 0usize;
+    for p in planes.iter_mut() {
+        for v in p.iter_mut() {
+            if raw.png {
+                *v = crate::color::srgb_to_linear(*v / 255.0);
+            } else if v.is_nan() {
+                *v = 0.0;
+                nan += 1;
+            }
+        }
+    }
+    if nan > 0 {
+        notes.push(format!(
+            "the albedo pass ({}) has {nan} NaN samples, read as 0",
+            raw.used
+        ));
+    }
+    planes
+}
+
+/// How a normal pass is stored, from its values ([`NormalRange::Auto`]).
+pub fn detect_range(planes: &[Vec<f32>]) -> std::result::Result<NormalRange, String> {
+    let n = planes.first().map_or(0, Vec::len);
+    let (mut count, mut unit_signed, mut unit_encoded) = (0usize, 0usize, 0usize);
+    let mut negative = false;
+    let mut above_one = false;
+    for i in 0..n {
+        let v = [planes[0][i], planes[1][i], planes[2][i]];
+        if v.iter().any(|c| !c.is_finite()) || v == [0.0; 3] {
+            continue;
+        }
+        if v.iter().any(|&c| c < 0.0) {
+            negative = true;
+            break;
+        }
+        above_one |= v.iter().any(|&c| c > 1.0 + 1e-3);
+        let len = |a: [f32; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        let e = v.map(|c| 2.0 * c - 1.0);
+        if e == [0.0; 3] {
+            continue; // n·0.5 + 0.5 of a zero vector: no surface
+        }
+        count += 1;
+        unit_signed += usize::from((len(v) - 1.0).abs() < 0.05);
+        unit_encoded += usize::from((len(e) - 1.0).abs() < 0.05);
+    }
+    if negative || count == 0 {
+        return Ok(NormalRange::Signed);
+    }
+    let share = |k: usize| k as f64 / count as f64;
+    if !above_one && share(unit_encoded) >= 0.9 && unit_encoded > unit_signed {
+        return Ok(NormalRange::Unsigned);
+    }
+    if share(unit_signed) >= 0.9 {
+        return Ok(NormalRange::Signed);
+    }
+    Err(format!(
+        "no component is negative, so it may be stored in [0, 1] (n*0.5+0.5), but only {:.0}% of its \
+         vectors have unit length read that way ({:.0}% as stored): say how it is stored with \
+         --normal-range signed or --normal-range unsigned",
+        100.0 * share(unit_encoded),
+        100.0 * share(unit_signed)
+    ))
+}
+
+/// Normals, any space and length: [0, 1] ones read as 2n − 1, non-finite ones zeroed.
+fn normal(raw: Raw, range: NormalRange, notes: &mut Vec<String>) -> Result<Vec<Vec<f32>>> {
+    let mut planes = raw.planes;
+    if raw.png {
+        for p in planes.iter_mut() {
+            for v in p.iter_mut() {
+                *v /= 255.0;
+            }
+        }
+    }
+    let mut bad = 0usize;
+    for i in 0..planes[0].len() {
+        if (0..3).any(|c| !planes[c][i].is_finite()) {
+            bad += 1;
+            for p in planes.iter_mut() {
+                p[i] = 0.0;
+            }
+        }
+    }
+    if bad > 0 {
+        notes.push(format!(
+            "the normal pass ({}) has {bad} pixels with NaN or infinite components, read as no surface",
+            raw.used
+        ));
+    }
+    let range = match range {
+        NormalRange::Auto => detect_range(&planes).map_err(|m| {
+            Error::Mismatch(format!("the normal pass ({}): {m}", raw.used))
+        })?,
+        r => r,
+    };
+    if range == NormalRange::Unsigned {
+        for i in 0..planes[0].len() {
+            if (0..3).all(|c| planes[c][i] == 0.0) {
+                continue; // written as 0: no surface
+            }
+            for p in planes.iter_mut() {
+                p[i] = 2.0 * p[i] - 1.0;
+            }
+        }
+        notes.push(format!(
+            "the normal pass ({}) is stored in [0, 1]: read as 2n-1",
+            raw.used
+        ));
+    }
+    Ok(planes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planes(v: &[[f32; 3]]) -> Vec<Vec<f32>> {
+        (0..3).map(|c| v.iter().map(|p| p[c]).collect()).collect()
+    }
+
+    #[test]
+    fn normal_ranges_are_told_apart() {
+        let signed = planes(&[[0.0, 0.0, 1.0], [0.6, -0.8, 0.0], [0.0, 0.0, 0.0]]);
+        assert_eq!(detect_range(&signed), Ok(NormalRange::Signed));
+        // all in the positive octant, unit length as stored
+        let octant = planes(&[[0.0, 0.0, 1.0], [0.6, 0.8, 0.0], [1.0, 0.0, 0.0]]);
+        assert_eq!(detect_range(&octant), Ok(NormalRange::Signed));
+        let encoded = planes(&[[0.5, 0.5, 1.0], [0.8, 0.1, 0.5], [0.5, 0.5, 0.0], [0.0; 3]]);
+        assert_eq!(detect_range(&encoded), Ok(NormalRange::Unsigned));
+        let unclear = planes(&[[0.2, 0.2, 0.2], [0.3, 0.1, 0.4]]);
+        assert!(detect_range(&unclear).unwrap_err().contains("--normal-range"));
+    }
+}
