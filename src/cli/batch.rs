@@ -386,11 +386,13 @@ pub fn pass_file_for(item: &Item, source: &str, flag: &str) -> Result<PathBuf> {
     let (dir, name) = split(path);
     match FramePattern::parse(&name)? {
         Some(pat) => match item.frame {
-            Some(f) => Ok(if path.parent().is_some_and(|p| !p.as_os_str().is_empty()) {
-                dir.join(pat.name(f))
-            } else {
-                PathBuf::from(pat.name(f))
-            }),
+            Some(f) => Ok(
+                if path.parent().is_some_and(|p| !p.as_os_str().is_empty()) {
+                    dir.join(pat.name(f))
+                } else {
+                    PathBuf::from(pat.name(f))
+                },
+            ),
             None => Err(usage(format!(
                 "{flag} '{source}' is a frame pattern, but {} is not a frame of one",
                 item.input.display()

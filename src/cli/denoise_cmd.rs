@@ -381,7 +381,12 @@ fn run_job(
                 .iter()
                 .map(|s| s.to_string()),
         );
-        Ok((result.summary, decoded.image.layout_name(), notes, passes.used))
+        Ok((
+            result.summary,
+            decoded.image.layout_name(),
+            notes,
+            passes.used,
+        ))
     })();
     match result {
         Ok((report, layout, notes, passes)) => Status::Done {
@@ -532,6 +537,10 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let jobs = plan(args)?;
+    for job in &jobs {
+        // pass files named by templates or frame patterns, checked before any frame is read
+        args.passes.spec(&job.item)?;
+    }
     build_pool(args.threads)?;
     let (max_memory, memory_source) = match args.max_memory {
         Some(m) => (m, "--max-memory"),

@@ -41,11 +41,7 @@ fn text(path: &Path, info: &FileInfo) -> String {
                     .find(|(_, n)| *n == g.name)
                     .map_or_else(String::new, |(k, _)| format!("  <- {}", k.name()))
             };
-            let ch: Vec<String> = g
-                .channels
-                .iter()
-                .map(|(c, t)| format!("{c} {t}"))
-                .collect();
+            let ch: Vec<String> = g.channels.iter().map(|(c, t)| format!("{c} {t}")).collect();
             let _ = writeln!(s, "    {}: {}{role}", group_name(&g.name), ch.join(", "));
         }
     }
@@ -132,7 +128,9 @@ pub(super) fn run(args: &InfoArgs) -> anyhow::Result<ExitCode> {
     }
     let mut failed = false;
     for (i, f) in args.files.iter().enumerate() {
-        match io::info(f, args.layer.as_deref()).with_context(|| format!("can't read {}", f.display())) {
+        match io::info(f, args.layer.as_deref())
+            .with_context(|| format!("can't read {}", f.display()))
+        {
             Ok(info) if args.json => println!("{}", json(f, &info)),
             Ok(info) => {
                 if i > 0 {

@@ -41,9 +41,7 @@ impl PassArgs {
     pub fn check(&self) -> anyhow::Result<()> {
         if self.aux == AuxArg::None {
             if let Some(f) = self.explicit().first() {
-                return Err(usage(format!(
-                    "{f} with --aux none: give one or the other"
-                )));
+                return Err(usage(format!("{f} with --aux none: give one or the other")));
             }
         }
         for (k, v) in self.given() {

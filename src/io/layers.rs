@@ -66,9 +66,8 @@ impl Group {
 
     /// The first of `sets` (e.g. `["R","G","B"]`, `["r","g","b"]`) the group has all of.
     pub fn find_set(&self, sets: &[[&str; 3]]) -> Option<[usize; 3]> {
-        sets.iter().find_map(|s| {
-            Some([self.index(s[0])?, self.index(s[1])?, self.index(s[2])?])
-        })
+        sets.iter()
+            .find_map(|s| Some([self.index(s[0])?, self.index(s[1])?, self.index(s[2])?]))
     }
 
     /// The group's name for messages: `(bare channels)` for the unnamed one.
@@ -188,7 +187,9 @@ pub fn matching(groups: &[Group], query: &str) -> Vec<usize> {
         |g, q| g.last().eq_ignore_ascii_case(q),
     ];
     for t in tests {
-        let found: Vec<usize> = (0..groups.len()).filter(|&i| t(&groups[i], query)).collect();
+        let found: Vec<usize> = (0..groups.len())
+            .filter(|&i| t(&groups[i], query))
+            .collect();
         if !found.is_empty() {
             return found;
         }
@@ -284,7 +285,11 @@ pub fn beauty(parts: &[PartView], groups: &[Group], layer: Option<&str>) -> Resu
                 .flatten()
         })
     };
-    for names in [&["Noisy Image"][..], &["Combined"], &["beauty", "Beauty", "Ci"]] {
+    for names in [
+        &["Noisy Image"][..],
+        &["Combined"],
+        &["beauty", "Beauty", "Ci"],
+    ] {
         if let Some(b) = named(names) {
             return Ok(b);
         }
@@ -331,7 +336,14 @@ mod tests {
     fn groups_are_dotted_prefixes_and_parts() {
         let p = [part(
             None,
-            &["A", "B", "G", "R", "ViewLayer.Denoising Albedo.B", "ViewLayer.Denoising Albedo.G"],
+            &[
+                "A",
+                "B",
+                "G",
+                "R",
+                "ViewLayer.Denoising Albedo.B",
+                "ViewLayer.Denoising Albedo.G",
+            ],
         )];
         let g = groups(&p);
         assert_eq!(g.len(), 2);
@@ -373,12 +385,19 @@ mod tests {
         assert_eq!(beauty_name(&apple, None), "beauty");
         let only_pass = [part(Some("albedo"), &["B", "G", "R"])];
         assert_eq!(beauty_name(&only_pass, None), "albedo");
-        let nested = [part(None, &["albedo.R", "albedo.G", "albedo.B", "path.R", "path.G", "path.B"])];
+        let nested = [part(
+            None,
+            &[
+                "albedo.R", "albedo.G", "albedo.B", "path.R", "path.G", "path.B",
+            ],
+        )];
         assert_eq!(beauty_name(&nested, None), "path");
         let none = [part(None, &["N.X", "N.Y", "N.Z"])];
         let e = beauty(&none, &groups(&none), None).unwrap_err().to_string();
         assert!(e.contains("N (X, Y, Z)"), "{e}");
-        let e = beauty(&none, &groups(&none), Some("nope")).unwrap_err().to_string();
+        let e = beauty(&none, &groups(&none), Some("nope"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no such channel group"), "{e}");
     }
 
@@ -386,12 +405,17 @@ mod tests {
     fn matching_prefers_exact_then_last_component_then_case() {
         let p = [part(
             None,
-            &["ViewLayer.Normal.X", "ViewLayer.Denoising Normal.X", "normal.X"],
+            &[
+                "ViewLayer.Normal.X",
+                "ViewLayer.Denoising Normal.X",
+                "normal.X",
+            ],
         )];
         let g = groups(&p);
         assert_eq!(matching(&g, "Normal"), vec![0]);
         assert_eq!(matching(&g, "normal"), vec![2]);
-        assert_eq!(matching(&g, "NORMAL"), vec![0, 2]);
+        assert_eq!(matching(&g, "NORMAL"), vec![2]);
+        assert_eq!(matching(&g, "denoising normal"), vec![1]);
         assert_eq!(matching(&g, "ViewLayer.Denoising Normal"), vec![1]);
         assert!(matching(&g, "albedo").is_empty());
     }

@@ -420,7 +420,10 @@ pub fn info(path: &Path, layer: Option<&str>) -> Result<FileInfo> {
                 groups: vec![GroupInfo {
                     name: String::new(),
                     part: 0,
-                    channels: names.iter().map(|n| (n.to_string(), bits.clone())).collect(),
+                    channels: names
+                        .iter()
+                        .map(|n| (n.to_string(), bits.clone()))
+                        .collect(),
                 }],
                 beauty: no_layer_in_png(layer)
                     .map(|_| String::new())

@@ -174,12 +174,9 @@ impl PassSpec {
 
     /// Whether any pass is named explicitly (a group or a file).
     pub fn any_explicit(&self) -> bool {
-        PassKind::ALL.iter().any(|&k| {
-            matches!(
-                self.source(k),
-                PassSource::Group(_) | PassSource::File(_)
-            )
-        })
+        PassKind::ALL
+            .iter()
+            .any(|&k| matches!(self.source(k), PassSource::Group(_) | PassSource::File(_)))
     }
 }
 
@@ -321,14 +318,11 @@ fn parent(name: &str) -> &str {
 /// Of `found`, the group closest to the beauty: same parent, then same part, then the first.
 fn closest(found: &[usize], groups: &[Group], beauty: Option<usize>) -> Option<usize> {
     let b = beauty.map(|b| &groups[b]);
-    found
-        .iter()
-        .copied()
-        .min_by_key(|&g| match b {
-            Some(b) if parent(&groups[g].name) == parent(&b.name) && groups[g].part == b.part => 0,
-            Some(b) if groups[g].part == b.part => 1,
-            _ => 2,
-        })
+    found.iter().copied().min_by_key(|&g| match b {
+        Some(b) if parent(&groups[g].name) == parent(&b.name) && groups[g].part == b.part => 0,
+        Some(b) if groups[g].part == b.part => 1,
+        _ => 2,
+    })
 }
 
 /// The group the user named for `kind`.
@@ -451,7 +445,11 @@ fn from_file(kind: PassKind, path: &Path, limits: &Limits) -> Result<Raw> {
     let context = |e: Error| match e {
         Error::Io(io) => Error::Io(std::io::Error::new(
             io.kind(),
-            format!("can't read the {} pass {}: {io}", kind.name(), path.display()),
+            format!(
+                "can't read the {} pass {}: {io}",
+                kind.name(),
+                path.display()
+            ),
         )),
         Error::Decode(m) => Error::Decode(format!(
             "can't read the {} pass {}: {m}",
@@ -487,9 +485,7 @@ fn from_file(kind: PassKind, path: &Path, limits: &Limits) -> Result<Raw> {
             let groups = layers::groups(&parts);
             let usable = |g: &usize| kind.channels(&groups[*g]).is_some();
             let pick = auto_group(kind, &parts, &groups, None)
-                .or_else(|| {
-                    (0..groups.len()).find(|g| groups[*g].is_bare(&parts) && usable(g))
-                })
+                .or_else(|| (0..groups.len()).find(|g| groups[*g].is_bare(&parts) && usable(g)))
                 .or_else(|| {
                     layers::beauty(&parts, &groups, None)
                         .ok()
@@ -540,12 +536,12 @@ fn albedo(raw: Raw, notes: &mut Vec<String>) -> Vec<Vec<f32>> {
 
 /// How a normal pass is stored, from its values ([`NormalRange::Auto`]).
 pub fn detect_range(planes: &[Vec<f32>]) -> std::result::Result<NormalRange, String> {
-    let n = planes.first().map_or(0, Vec::len);
     let (mut count, mut unit_signed, mut unit_encoded) = (0usize, 0usize, 0usize);
     let mut negative = false;
     let mut above_one = false;
-    for i in 0..n {
-        let v = [planes[0][i], planes[1][i], planes[2][i]];
+    let (px, py, pz) = (&planes[0], &planes[1], &planes[2]);
+    for ((&x, &y), &z) in px.iter().zip(py).zip(pz) {
+        let v = [x, y, z];
         if v.iter().any(|c| !c.is_finite()) || v == [0.0; 3] {
             continue;
         }
@@ -608,9 +604,8 @@ fn normal(raw: Raw, range: NormalRange, notes: &mut Vec<String>) -> Result<Vec<V
         ));
     }
     let range = match range {
-        NormalRange::Auto => detect_range(&planes).map_err(|m| {
-            Error::Mismatch(format!("the normal pass ({}): {m}", raw.used))
-        })?,
+        NormalRange::Auto => detect_range(&planes)
+            .map_err(|m| Error::Mismatch(format!("the normal pass ({}): {m}", raw.used)))?,
         r => r,
     };
     if range == NormalRange::Unsigned {
@@ -648,6 +643,8 @@ mod tests {
         let encoded = planes(&[[0.5, 0.5, 1.0], [0.8, 0.1, 0.5], [0.5, 0.5, 0.0], [0.0; 3]]);
         assert_eq!(detect_range(&encoded), Ok(NormalRange::Unsigned));
         let unclear = planes(&[[0.2, 0.2, 0.2], [0.3, 0.1, 0.4]]);
-        assert!(detect_range(&unclear).unwrap_err().contains("--normal-range"));
+        assert!(detect_range(&unclear)
+            .unwrap_err()
+            .contains("--normal-range"));
     }
 }
