@@ -891,3 +891,48 @@ fn eval_reads_the_same_layer_and_passes() {
         "{err}"
     );
 }
+
+/// The beauty channels of a real Cycles frame (fixtures/room, rendered by
+/// fixtures/render_blender.py).
+const ROOM_BEAUTY: [&str; 4] = [
+    "ViewLayer.Combined.R",
+    "ViewLayer.Combined.G",
+    "ViewLayer.Combined.B",
+    "ViewLayer.Combined.A",
+];
+
+#[test]
+fn a_real_blender_frame_is_read_with_its_passes_and_written_back() {
+    let src = common::fixture("room", "room_0008spp.exr");
+    let o = awam(&[&"info", &src]);
+    expect_code(&o, 0);
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        text.contains("ViewLayer.Combined: A half, B half, G half, R half  <- beauty")
+            && text.contains("passes (--aux auto): albedo ViewLayer.Denoising Albedo, normal ViewLayer.Denoising Normal"),
+        "{text}"
+    );
+    let d = tmp();
+    let out = d.path().join("out.exr");
+    let err = expect_code(&awam(&[&"denoise", &src, &"-o", &out]), 0);
+    assert!(
+        err.contains("albedo: ViewLayer.Denoising Albedo, normal: ViewLayer.Denoising Normal"),
+        "{err}"
+    );
+    assert_only_beauty_changed(&src, &out, &ROOM_BEAUTY);
+}
+
+#[test]
+fn a_real_mitsuba_aov_frame_is_read_with_its_passes_and_written_back() {
+    let src = common::fixture("checker_aov", "checker_aov_0008spp.exr");
+    let decoded = read(&src);
+    assert_eq!(beauty_of(&decoded), "");
+    let p = passes(&decoded, &PassSpec::AUTO).unwrap();
+    assert_eq!(used(&p, PassKind::Albedo).as_deref(), Some("albedo"));
+    assert_eq!(used(&p, PassKind::Normal).as_deref(), Some("sh_normal"));
+    assert!(p.notes.is_empty(), "{:?}", p.notes);
+    let d = tmp();
+    let out = d.path().join("out.exr");
+    expect_code(&awam(&[&"denoise", &src, &"-o", &out, &"-q"]), 0);
+    assert_only_beauty_changed(&src, &out, &["R", "G", "B"]);
+}
