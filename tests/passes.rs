@@ -936,3 +936,67 @@ fn a_real_mitsuba_aov_frame_is_read_with_its_passes_and_written_back() {
     expect_code(&awam(&[&"denoise", &src, &"-o", &out, &"-q"]), 0);
     assert_only_beauty_changed(&src, &out, &["R", "G", "B"]);
 }
+
+#[test]
+fn arnold_and_pbrt_names_are_found() {
+    let d = tmp();
+    let n = W * H;
+    let mut rng = Rng(8);
+    let [x, y, z] = signed_normals(n);
+    let src = d.path().join("arnold.exr");
+    write(
+        &file(vec![(
+            None,
+            (W, H),
+            vec![
+                ("R", noisy(&mut rng, 0.5, n)),
+                ("G", noisy(&mut rng, 0.5, n)),
+                ("B", noisy(&mut rng, 0.5, n)),
+                ("A", constant(1.0, n)),
+                ("Z", constant(4.0, n)),
+                ("denoise_albedo.R", constant(0.5, n)),
+                ("denoise_albedo.G", constant(0.5, n)),
+                ("denoise_albedo.B", constant(0.5, n)),
+                ("N.X", FlatSamples::F32(x.clone())),
+                ("N.Y", FlatSamples::F32(y.clone())),
+                ("N.Z", FlatSamples::F32(z.clone())),
+            ],
+        )]),
+        &src,
+    );
+    let p = passes(&read(&src), &PassSpec::AUTO).unwrap();
+    assert_eq!(
+        used(&p, PassKind::Albedo).as_deref(),
+        Some("denoise_albedo")
+    );
+    assert_eq!(used(&p, PassKind::Normal).as_deref(), Some("N"));
+    assert_eq!(used(&p, PassKind::Depth).as_deref(), Some("Z"));
+    assert_eq!(p.depth.unwrap()[0], 4.0);
+
+    // pbrt-v4: Albedo, and the shading normal Ns before the geometric N
+    let src = d.path().join("pbrt.exr");
+    write(
+        &file(vec![(
+            None,
+            (W, H),
+            vec![
+                ("R", noisy(&mut rng, 0.5, n)),
+                ("G", noisy(&mut rng, 0.5, n)),
+                ("B", noisy(&mut rng, 0.5, n)),
+                ("Albedo.R", constant(0.5, n)),
+                ("Albedo.G", constant(0.5, n)),
+                ("Albedo.B", constant(0.5, n)),
+                ("N.X", FlatSamples::F32(x.clone())),
+                ("N.Y", FlatSamples::F32(y.clone())),
+                ("N.Z", FlatSamples::F32(z.clone())),
+                ("Ns.X", FlatSamples::F32(y)),
+                ("Ns.Y", FlatSamples::F32(x)),
+                ("Ns.Z", FlatSamples::F32(z)),
+            ],
+        )]),
+        &src,
+    );
+    let p = passes(&read(&src), &PassSpec::AUTO).unwrap();
+    assert_eq!(used(&p, PassKind::Albedo).as_deref(), Some("Albedo"));
+    assert_eq!(used(&p, PassKind::Normal).as_deref(), Some("Ns"));
+}

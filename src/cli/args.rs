@@ -85,7 +85,8 @@ pub struct PassArgs {
     pub aux: AuxArg,
     /// Albedo pass: a channel group of the input ('ViewLayer.Denoising Albedo', albedo), a
     /// file (.exr or .png, sRGB decoded; in a batch a template like --output's, e.g.
-    /// '{dir}/{stem}_albedo.exr', or a frame pattern), or none.
+    /// '{dir}/{stem}_albedo.exr', or a frame pattern), or none. Values outside [0,1] are
+    /// clamped and counted in the summary.
     #[arg(long, value_name = "SOURCE")]
     pub albedo: Option<String>,
     /// Normal pass, given as --albedo is ('ViewLayer.Denoising Normal', N, n.exr, none):
@@ -167,8 +168,6 @@ pub struct DenoiseArgs {
     pub awam: AwamArgs,
     #[command(flatten)]
     pub baseline: BaselineArgs,
-    #[command(flatten)]
-    pub passes: PassArgs,
     /// Write the noise mask (255 where a pixel is noisy) as an 8-bit PNG; for many inputs a
     /// template like --output's.
     #[arg(long, value_name = "FILE|TEMPLATE")]
@@ -195,6 +194,8 @@ pub struct DenoiseArgs {
     /// Print only errors: no summary lines, no progress.
     #[arg(short, long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub passes: PassArgs,
 }
 
 /// The AWAM-MC parameters, shared by `denoise` and `eval`.
@@ -298,8 +299,6 @@ pub struct EvalArgs {
     pub tune: bool,
     #[command(flatten)]
     pub awam: AwamArgs,
-    #[command(flatten)]
-    pub passes: PassArgs,
     /// Print JSON records instead of the table.
     #[arg(long, conflicts_with = "csv")]
     pub json: bool,
@@ -330,6 +329,8 @@ pub struct EvalArgs {
     /// Worker threads, at most 1024; 0 uses every core.
     #[arg(long, value_name = "N", default_value_t = 0, value_parser = parse_threads, allow_hyphen_values = true)]
     pub threads: usize,
+    #[command(flatten)]
+    pub passes: PassArgs,
 }
 
 /// `--preset`: the names of [`Preset::ALL`], parsed into the library's [`Preset`].

@@ -405,6 +405,12 @@ fn from_group(
         ))
     })?;
     let layer = &file.layer_data[group.part];
+    // a single channel of a larger group (Arnold's bare Z beside R, G, B) is named by itself
+    let label = if idx.len() == 1 && group.channels.len() > 1 {
+        layer.channel_data.list[idx[0]].name.to_string()
+    } else {
+        group.display()
+    };
     let mut planes = Vec::with_capacity(idx.len());
     for i in idx {
         let ch = &layer.channel_data.list[i];
@@ -432,7 +438,7 @@ fn from_group(
         size: (layer.size.0, layer.size.1),
         used: PassUse {
             kind,
-            group: group.name.clone(),
+            group: label,
             file: path.map(Path::to_path_buf),
         },
         png: false,
