@@ -972,6 +972,11 @@ fn arnold_and_pbrt_names_are_found() {
     assert_eq!(used(&p, PassKind::Normal).as_deref(), Some("N"));
     assert_eq!(used(&p, PassKind::Depth).as_deref(), Some("Z"));
     assert_eq!(p.depth.unwrap()[0], 4.0);
+    let text = String::from_utf8_lossy(&awam(&[&"info", &src]).stdout).into_owned();
+    assert!(
+        text.contains("passes (--aux auto): albedo denoise_albedo, normal N, depth Z\n"),
+        "{text}"
+    );
 
     // pbrt-v4: Albedo, and the shading normal Ns before the geometric N
     let src = d.path().join("pbrt.exr");

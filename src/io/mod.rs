@@ -396,7 +396,8 @@ pub struct FileInfo {
     pub groups: Vec<GroupInfo>,
     /// The beauty's group name, or why none can be chosen.
     pub beauty: std::result::Result<String, String>,
-    /// The passes [`PassSource::Auto`] would read, with their group names.
+    /// The passes [`PassSource::Auto`] would read, with their group names (a channel's full
+    /// name for one channel of a larger group, as a bare `Z`).
     pub passes: Vec<(PassKind, String)>,
 }
 
@@ -440,7 +441,8 @@ pub fn info(path: &Path, layer: Option<&str>) -> Result<FileInfo> {
                 .iter()
                 .filter_map(|&k| {
                     let b = beauty.as_ref().ok().map(|b| b.group);
-                    passes::auto_group(k, &views, &groups, b).map(|g| (k, groups[g].name.clone()))
+                    passes::auto_group(k, &views, &groups, b)
+                        .map(|g| (k, passes::label(k, &groups[g], &views)))
                 })
                 .collect();
             let parts = meta

@@ -255,11 +255,12 @@ pub fn read_passes(decoded: &Decoded, spec: &PassSpec, limits: &Limits) -> Resul
         let Some(raw) = raw else { continue };
         if raw.size != (w, h) {
             return Err(Error::Mismatch(format!(
-                "the {} pass ({}) is {}x{}; the image is {w}x{h}",
+                "the {} pass ({}) is {}x{}; the image is {w}x{h} (--{} none denoises without it)",
                 kind.name(),
                 raw.used,
                 raw.size.0,
-                raw.size.1
+                raw.size.1,
+                kind.name()
             )));
         }
         let used = raw.used.clone();
@@ -308,6 +309,17 @@ pub fn auto_group(
     }
     let _ = parts;
     None
+}
+
+/// The name a pass read from `group` is found by: the group's ([`Group::name`]), or for one
+/// channel of a larger group (a bare `Z` beside `R, G, B`) that channel's full name.
+pub fn label(kind: PassKind, group: &Group, parts: &[PartView]) -> String {
+    match kind.channels(group) {
+        Some(idx) if idx.len() == 1 && group.channels.len() > 1 => {
+            parts[group.part].channels[idx[0]].clone()
+        }
+        _ => group.name.clone(),
+    }
 }
 
 /// The parent of a group name (`ViewLayer` for `ViewLayer.Combined`).
@@ -578,7 +590,7 @@ pub fn detect_range(planes: &[Vec<f32>]) -> std::result::Result<NormalRange, Str
     Err(format!(
         "no component is negative, so it may be stored in [0, 1] (n*0.5+0.5), but only {:.0}% of its \
          vectors have unit length read that way ({:.0}% as stored): say how it is stored with \
-         --normal-range signed or --normal-range unsigned",
+         --normal-range signed or --normal-range unsigned, or go without it with --normal none",
         100.0 * share(unit_encoded),
         100.0 * share(unit_signed)
     ))
