@@ -1005,3 +1005,46 @@ fn arnold_and_pbrt_names_are_found() {
     assert_eq!(used(&p, PassKind::Albedo).as_deref(), Some("Albedo"));
     assert_eq!(used(&p, PassKind::Normal).as_deref(), Some("Ns"));
 }
+
+#[test]
+fn skip_existing_reads_the_output_with_the_same_layer() {
+    let d = tmp();
+    let n = W * H;
+    let mut rng = Rng(6);
+    // no beauty by the rules: only --layer finds it
+    let img = file(vec![(
+        None,
+        (W, H),
+        vec![
+            ("DiffCol.R", noisy(&mut rng, 0.5, n)),
+            ("DiffCol.G", noisy(&mut rng, 0.5, n)),
+            ("DiffCol.B", noisy(&mut rng, 0.5, n)),
+            ("albedo.R", constant(0.5, n)),
+            ("albedo.G", constant(0.5, n)),
+            ("albedo.B", constant(0.5, n)),
+        ],
+    )]);
+    let src = d.path().join("in.exr");
+    write(&img, &src);
+    let out = d.path().join("out.exr");
+    let err = expect_code(&awam(&[&"denoise", &src, &"-o", &out]), 1);
+    assert!(
+        err.contains("DiffCol (B, G, R)") && err.contains("--layer"),
+        "{err}"
+    );
+    let run = || {
+        awam(&[
+            &"denoise",
+            &src,
+            &"-o",
+            &out,
+            &"--layer",
+            &"DiffCol",
+            &"--skip-existing",
+        ])
+    };
+    let err = expect_code(&run(), 0);
+    assert!(err.contains("albedo: albedo"), "{err}");
+    let err = expect_code(&run(), 0);
+    assert!(err.contains("skipped"), "{err}");
+}

@@ -219,11 +219,12 @@ fn check_output_name(path: &Path) -> anyhow::Result<()> {
 /// True when a frame's output and masks all exist and decode completely: what a frame
 /// that an earlier run finished leaves. A missing, empty, truncated or foreign file (or a
 /// folder) in any of those places means the frame is done again.
-fn finished(job: &Job, limits: &io::Limits) -> bool {
-    std::iter::once(&job.output)
-        .chain(job.mask.iter())
-        .chain(job.firefly_mask.iter())
-        .all(|p| p.is_file() && io::read_with(p, limits).is_ok())
+fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
+    // the output's beauty is where --layer put it (a PNG output has only the one)
+    let layer = layer.filter(|_| matches!(Format::from_path(&job.output), Ok(Format::Exr)));
+    let image = |p: &Path| p.is_file() && io::read_layer(p, limits, layer).is_ok();
+    let mask = |p: &PathBuf| p.is_file() && io::read_with(p, limits).is_ok();
+    image(&job.output) && job.mask.iter().chain(job.firefly_mask.iter()).all(mask)
 }
 
 /// Memory a frame takes besides its decoded file, in float planes per beauty channel
@@ -309,7 +310,7 @@ fn run_job(
     limits: &io::Limits,
     memory: u64,
 ) -> Status {
-    if args.skip_existing && finished(job, limits) {
+    if args.skip_existing && finished(job, limits, args.passes.layer.as_deref()) {
         return Status::Skipped;
     }
     let start = Instant::now();
@@ -597,7 +598,9 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
                 Ok(n) => n,
                 Err(e) => {
                     // a skipped frame is not read, so it needs no memory
-                    let status = if args.skip_existing && finished(job, &limits) {
+                    let status = if args.skip_existing
+                        && finished(job, &limits, args.passes.layer.as_deref())
+                    {
                         Status::Skipped
                     } else {
                         Status::Failed(format!("{e:#}"))
