@@ -883,7 +883,16 @@ fn eval_reads_the_same_layer_and_passes() {
     expect_code(&o, 0);
     assert!(table.contains("inf"), "{table}");
     let err = expect_code(
-        &awam(&[&"eval", &src, &"-r", &reference, &"--normal", &"nope"]),
+        &awam(&[
+            &"eval",
+            &src,
+            &"-r",
+            &reference,
+            &"--methods",
+            &"awam",
+            &"--normal",
+            &"nope",
+        ]),
         1,
     );
     assert!(

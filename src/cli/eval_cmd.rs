@@ -117,8 +117,16 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
             input: input.clone(),
             frame: None,
         };
-        let passes = io::read_passes(&decoded, &args.passes.spec(&item)?, &limits)
-            .with_context(|| format!("can't read the render passes of {}", input.display()))?;
+        // only the default preset uses passes: for the others they are not read
+        let guided = methods
+            .iter()
+            .any(|m| matches!(m, Method::Awam(p) if p.preset == crate::Preset::Default));
+        let passes = if guided {
+            io::read_passes(&decoded, &args.passes.spec(&item)?, &limits)
+                .with_context(|| format!("can't read the render passes of {}", input.display()))?
+        } else {
+            io::Passes::default()
+        };
         // The one place the passes reach the comparison: `compare` does not take them yet
         // (the lead adds `eval::compare_guided`); until then they are read and checked only.
         let cells = compare(&decoded, &reference, &methods, args.tune)
