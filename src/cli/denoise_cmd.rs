@@ -688,3 +688,59 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
         ExitCode::from(1)
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_line_and_record_name_the_passes_and_the_clamp_count() {
+        let job = Job {
+            item: Item {
+                input: PathBuf::from("in.exr"),
+                frame: None,
+            },
+            output: PathBuf::from("out.exr"),
+            create_dir: false,
+            mask: None,
+            firefly_mask: None,
+        };
+        let status = Status::Done {
+            report: crate::Summary {
+                width: 4,
+                height: 2,
+                albedo_clamped: 5,
+                ..Default::default()
+            },
+            layout: "RGB".into(),
+            seconds: 0.0,
+            memory: 0,
+            notes: Vec::new(),
+            passes: vec![
+                io::PassUse {
+                    kind: io::PassKind::Albedo,
+                    group: "ViewLayer.Denoising Albedo".into(),
+                    file: None,
+                },
+                io::PassUse {
+                    kind: io::PassKind::Normal,
+                    group: String::new(),
+                    file: Some(PathBuf::from("n.exr")),
+                },
+            ],
+        };
+        let method = Method::Awam(crate::Params::DEFAULT);
+        let text = line(&job, &status, &method);
+        assert!(
+            text.ends_with(
+                "; albedo: ViewLayer.Denoising Albedo, normal: file n.exr, albedo clamped to [0, 1] in 5 samples"
+            ),
+            "{text}"
+        );
+        let json = record(&job, &status);
+        assert!(
+            json.contains(r#""passes": {"albedo": {"group": "ViewLayer.Denoising Albedo", "file": null}, "normal": {"group": "", "file": "n.exr"}}, "albedo_clamped": 5"#),
+            "{json}"
+        );
+    }
+}
