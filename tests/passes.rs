@@ -297,6 +297,10 @@ fn a_blender_file_is_denoised_with_its_passes_and_kept_bit_for_bit() {
     let o = awam(&[&"denoise", &src, &"-o", &out]);
     let err = expect_code(&o, 0);
     assert!(
+        err.contains(": 16x12 ViewLayer.Combined RGBA, noisy"),
+        "{err}"
+    );
+    assert!(
         err.contains("albedo: ViewLayer.Denoising Albedo")
             && err.contains("normal: ViewLayer.Denoising Normal")
             && err.contains("depth: ViewLayer.Denoising Depth (not used)"),

@@ -382,12 +382,14 @@ fn run_job(
                 .iter()
                 .map(|s| s.to_string()),
         );
-        Ok((
-            result.summary,
-            decoded.image.layout_name(),
-            notes,
-            passes.used,
-        ))
+        // the beauty's channel group, when it is not the bare R, G, B
+        let layout = match &decoded.source {
+            io::Source::Exr(s) if !s.beauty_name().is_empty() => {
+                format!("{} {}", s.beauty_name(), decoded.image.layout_name())
+            }
+            _ => decoded.image.layout_name(),
+        };
+        Ok((result.summary, layout, notes, passes.used))
     })();
     match result {
         Ok((report, layout, notes, passes)) => Status::Done {

@@ -14,8 +14,9 @@
 //! not a pass (a part named `albedo` is not the beauty; a part named `beauty` is preferred);
 //! else a `Noisy Image` group (Blender writes it when its own denoiser ran, and `Combined` is
 //! then already denoised); else `Combined`; else a part or group named `beauty` (or
-//! RenderMan's `Ci`); else the first group with `R, G, B` whose name is not a pass's; else
-//! the first bare `R, G, B` or `Y` anywhere.
+//! RenderMan's `Ci`); else the one group with `R, G, B` whose name is not a pass's (with
+//! several, the file is refused and `--layer` must choose); else the first bare `R, G, B` or
+//! `Y` anywhere (a lone part named like a pass).
 
 use crate::error::{Error, Result};
 
@@ -297,16 +298,22 @@ pub fn beauty(parts: &[PartView], groups: &[Group], layer: Option<&str>) -> Resu
     if let Some(b) = (0..groups.len()).filter(|&g| beauty_part(g)).find_map(make) {
         return Ok(b);
     }
-    // 5. a group that is not a pass (Mitsuba's nested `<integrator>.R`), 6. any bare one
-    if let Some(b) = (0..groups.len())
-        .filter(|&g| !is_pass_name(groups[g].last()) && !part_name(g).is_some_and(is_pass_name))
-        .find_map(rgb)
-    {
-        return Ok(b);
+    // 5. the one group with R, G, B that is not a pass (`rgba.R`, a nested integrator's
+    // `<name>.R`); with several (Blender's DiffDir, GlossCol, … without Combined) the choice
+    // is the user's
+    let others: Vec<Beauty> = (0..groups.len())
+        .filter(|&g| !is_pass(groups, parts, g) && !groups[g].last().starts_with("Crypto"))
+        .filter_map(rgb)
+        .collect();
+    if let [one] = others.as_slice() {
+        return Ok(one.clone());
     }
-    let bare = || (0..groups.len()).filter(|&g| groups[g].is_bare(parts));
-    if let Some(b) = bare().find_map(rgb).or_else(|| bare().find_map(gray)) {
-        return Ok(b);
+    // 6. any bare one
+    if others.is_empty() {
+        let bare = || (0..groups.len()).filter(|&g| groups[g].is_bare(parts));
+        if let Some(b) = bare().find_map(rgb).or_else(|| bare().find_map(gray)) {
+            return Ok(b);
+        }
     }
     Err(Error::Unsupported(format!(
         "no layer with R, G, B or Y channels to denoise (the file has {}); name one with --layer",
@@ -392,6 +399,22 @@ mod tests {
             ],
         )];
         assert_eq!(beauty_name(&nested, None), "path");
+        // several candidates: the user chooses
+        let lights = [part(
+            None,
+            &[
+                "V.DiffDir.R",
+                "V.DiffDir.G",
+                "V.DiffDir.B",
+                "V.Emit.R",
+                "V.Emit.G",
+                "V.Emit.B",
+            ],
+        )];
+        let e = beauty(&lights, &groups(&lights), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("V.DiffDir (R, G, B), V.Emit (R, G, B)"), "{e}");
         let none = [part(None, &["N.X", "N.Y", "N.Z"])];
         let e = beauty(&none, &groups(&none), None).unwrap_err().to_string();
         assert!(e.contains("N (X, Y, Z)"), "{e}");
