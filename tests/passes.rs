@@ -1061,3 +1061,44 @@ fn skip_existing_reads_the_output_with_the_same_layer() {
     let err = expect_code(&run(), 0);
     assert!(err.contains("skipped"), "{err}");
 }
+
+/// The PSNR of `awam` in an `awam eval --json` run.
+fn awam_psnr(json: &str) -> String {
+    let at = json.find(r#""method": "awam""#).expect("an awam record");
+    let rest = &json[at..];
+    let p = rest.find(r#""psnr": "#).expect("a psnr") + 8;
+    rest[p..].split(',').next().unwrap().to_string()
+}
+
+#[test]
+fn the_passes_reach_the_denoiser_in_denoise_and_in_eval() {
+    let src = common::fixture("room", "room_0008spp.exr");
+    let reference = common::fixture("room", "room_ref.exr");
+    let d = tmp();
+    let (with, without) = (d.path().join("with.exr"), d.path().join("without.exr"));
+    expect_code(&awam(&[&"denoise", &src, &"-o", &with, &"-q"]), 0);
+    expect_code(
+        &awam(&[&"denoise", &src, &"-o", &without, &"-q", &"--aux", &"none"]),
+        0,
+    );
+    assert_ne!(
+        std::fs::read(&with).unwrap(),
+        std::fs::read(&without).unwrap()
+    );
+    let eval = |extra: &[&dyn AsRef<std::ffi::OsStr>]| {
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![
+            &"eval",
+            &src,
+            &"-r",
+            &reference,
+            &"--methods",
+            &"awam",
+            &"--json",
+        ];
+        args.extend_from_slice(extra);
+        let o = awam(&args);
+        expect_code(&o, 0);
+        awam_psnr(&String::from_utf8_lossy(&o.stdout))
+    };
+    assert_ne!(eval(&[]), eval(&[&"--aux", &"none"]));
+}

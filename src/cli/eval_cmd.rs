@@ -8,7 +8,7 @@ use super::files::check_format;
 use super::json::json_str;
 use super::resources::{build_pool, memory_limit};
 use crate::eval::figures::{psnr_chart, render_montage, Montage, Series};
-use crate::eval::{all_methods, compare, spp_of, Cell};
+use crate::eval::{all_methods, compare_guided, spp_of, Cell};
 use crate::io::{self, Format};
 use crate::method::{Method, NAMES};
 use anyhow::Context;
@@ -127,9 +127,7 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             io::Passes::default()
         };
-        // The one place the passes reach the comparison: `compare` does not take them yet
-        // (the lead adds `eval::compare_guided`); until then they are read and checked only.
-        let cells = compare(&decoded, &reference, &methods, args.tune)
+        let cells = compare_guided(&decoded, &passes.guides, &reference, &methods, args.tune)
             .with_context(|| format!("can't score {}", input.display()))?;
         rows.push(Row {
             input: input.clone(),
