@@ -300,6 +300,11 @@ fn a_blender_file_is_denoised_with_its_passes_and_kept_bit_for_bit() {
         err.contains(": 16x12 ViewLayer.Combined RGBA, noisy"),
         "{err}"
     );
+    // the albedo's B of 1.4, one sample a pixel, clamped by the library and counted
+    assert!(
+        err.contains("albedo clamped to [0, 1] in 192 samples"),
+        "{err}"
+    );
     assert!(
         err.contains("albedo: ViewLayer.Denoising Albedo")
             && err.contains("normal: ViewLayer.Denoising Normal")
