@@ -5,7 +5,7 @@
 //!
 //! Throughput is reported in pixels per second (criterion's "elem/s").
 
-use awam::{io, Image, Params};
+use awam::{io, Guides, Image, Params};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::path::PathBuf;
 
@@ -101,6 +101,51 @@ fn kernels(c: &mut Criterion) {
     g.finish();
 }
 
+/// The planes of `src` tiled like [`tiled`] to `w x h`.
+fn tiled_planes(src: &[Vec<f32>], sw: usize, sh: usize, w: usize, h: usize) -> Vec<Vec<f32>> {
+    let img = Image::new(sw, sh, src.to_vec(), None, awam::Transfer::Linear).unwrap();
+    tiled(&img, w, h).color
+}
+
+/// The default preset on a 1920x1080 frame tiled from the checker fixture with passes,
+/// with and without them (the same frame), to see what the feature terms cost.
+fn guided(c: &mut Criterion) {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/checker_aov/checker_aov_0016spp.exr");
+    let limits = io::Limits::new(io::DEFAULT_MAX_PIXELS, u64::MAX);
+    let decoded = io::read_with(&p, &limits).unwrap();
+    let passes = io::read_passes(&decoded, &io::PassSpec::AUTO, &limits).unwrap();
+    let (sw, sh) = (decoded.image.width, decoded.image.height);
+    let (w, h) = (1920, 1080);
+    let img = tiled(&decoded.image, w, h);
+    let guides = Guides {
+        albedo: passes
+            .guides
+            .albedo
+            .as_ref()
+            .map(|a| tiled_planes(a, sw, sh, w, h)),
+        normal: passes
+            .guides
+            .normal
+            .as_ref()
+            .map(|n| tiled_planes(n, sw, sh, w, h)),
+    };
+    let mut g = c.benchmark_group("guided");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements((w * h) as u64));
+    for (n, pool) in pools() {
+        g.bench_function(BenchmarkId::new("default-1920x1080-no-passes", n), |b| {
+            b.iter(|| pool.install(|| awam::denoise(&img, &Params::DEFAULT).unwrap()))
+        });
+        g.bench_function(BenchmarkId::new("default-1920x1080-passes", n), |b| {
+            b.iter(|| {
+                pool.install(|| awam::denoise_guided(&img, &guides, &Params::DEFAULT).unwrap())
+            })
+        });
+    }
+    g.finish();
+}
+
 fn pipeline(c: &mut Criterion) {
     let small = fixture("cornell_0016spp.png");
     let hd = tiled(&fixture("checker_0016spp.exr"), 1920, 1080);
@@ -122,5 +167,5 @@ fn pipeline(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, kernels, pipeline);
+criterion_group!(benches, kernels, pipeline, guided);
 criterion_main!(benches);

@@ -18,10 +18,12 @@
 //! # }
 //! ```
 //!
-//! The public API: [`denoise`] with [`Params`] and [`Preset`], [`Image`], [`io`] (PNG and
-//! OpenEXR read and write, the only code that knows file formats), [`Method`] (awam and the
-//! four classical baselines behind one call) and [`eval`] (the paper's metrics and the
-//! method comparison `awam eval` prints). Everything else is private.
+//! The public API: [`denoise`] with [`Params`] and [`Preset`], [`denoise_guided`] with a
+//! renderer's [`Guides`] (albedo, normals), [`Image`], [`io`] (PNG and OpenEXR read and
+//! write, the only code that knows file formats: [`io::read_layer`] picks the beauty of a
+//! multilayer EXR, [`io::read_passes`] its render passes), [`Method`] (awam and the four
+//! classical baselines behind one call) and [`eval`] (the paper's metrics and the method
+//! comparison `awam eval` prints). Everything else is private.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -230,3 +230,30 @@ fn guided_output_is_the_same_for_every_thread_count() {
         assert_eq!(run(n).image, one.image, "{n} threads");
     }
 }
+
+/// Normals alone (no albedo) do not guard texture: they must not cost what the looser
+/// colour term would (measured: −0.11 to +0.16 dB, against up to −0.9 dB with it).
+#[test]
+fn normals_alone_cost_nothing() {
+    for scene in ["checker_aov", "room"] {
+        let (reference, _) = frame(scene, &format!("{scene}_ref.exr"));
+        for spp in [2, 8, 32] {
+            let (image, guides) = frame(scene, &format!("{scene}_{spp:04}spp.exr"));
+            let normals = Guides {
+                albedo: None,
+                normal: guides.normal,
+            };
+            let psnr = |g: &Guides| {
+                let out = awam::denoise_guided(&image, g, &Params::DEFAULT).unwrap();
+                score(&out.image, Storage::ExrHalf, &reference, Storage::ExrHalf)
+                    .unwrap()
+                    .psnr
+            };
+            let change = psnr(&normals) - psnr(&Guides::NONE);
+            assert!(
+                change > -0.2,
+                "{scene} {spp} spp: normals alone {change:+.2} dB"
+            );
+        }
+    }
+}

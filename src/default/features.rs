@@ -8,6 +8,7 @@
 
 use super::planes::Padded;
 use crate::guides::Guides;
+use rayon::prelude::*;
 
 /// The albedo's scale is this many times the frame's median noise level (in z units, about
 /// 0.34 at 2 spp and 0.08 at 32 spp on the box-filtered checker fixture).
@@ -50,10 +51,9 @@ impl Features {
         let mut albedo_clamped = 0;
         if let Some(albedo) = &guides.albedo {
             albedo_clamped = albedo
-                .iter()
-                .flatten()
-                .filter(|v| !(0.0..=1.0).contains(*v))
-                .count();
+                .par_iter()
+                .map(|p| p.iter().filter(|v| !(0.0..=1.0).contains(*v)).count())
+                .sum();
             let scale = (ALBEDO_PER_NOISE * noise).clamp(ALBEDO_MIN, ALBEDO_MAX);
             let inv = 1.0 / scale;
             planes.extend(albedo.iter().map(|p| {
@@ -81,21 +81,26 @@ impl Features {
 /// Normals of unit length; a zero, non-finite or vanishing vector (a miss) becomes 0.
 fn unit_normals(normal: &[Vec<f32>], n: usize) -> Vec<Vec<f32>> {
     let mut out = vec![vec![0f32; n]; 3];
-    for i in 0..n {
-        let v = [normal[0][i], normal[1][i], normal[2][i]];
-        let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        if len.is_finite() && len > 1e-6 {
-            for (o, v) in out.iter_mut().zip(v) {
-                o[i] = v / len;
+    let [x, y, z] = &mut out[..] else {
+        unreachable!("three planes")
+    };
+    x.par_iter_mut()
+        .zip(y.par_iter_mut())
+        .zip(z.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, ((x, y), z))| {
+            let v = [normal[0][i], normal[1][i], normal[2][i]];
+            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            if len.is_finite() && len > 1e-6 {
+                (*x, *y, *z) = (v[0] / len, v[1] / len, v[2] / len);
             }
-        }
-    }
+        });
     out
 }
 
 /// The median noise level of a frame, in z units, from the passes' `1 / (σ_I · level)`.
 pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
-    let mut levels: Vec<f32> = inv_sigma.iter().map(|v| 1.0 / (v * sigma_i)).collect();
+    let mut levels: Vec<f32> = inv_sigma.par_iter().map(|v| 1.0 / (v * sigma_i)).collect();
     if levels.is_empty() {
         return 0.0;
     }
@@ -104,7 +109,7 @@ pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
     *m
 }
 
-/// With passes, σ_I is multiplied by `1 + LOOSEN_SLOPE · (noise − LOOSEN_START)`, held to
+/// With an albedo, σ_I is multiplied by `1 + LOOSEN_SLOPE · (noise − LOOSEN_START)`, held to
 /// [1, LOOSEN_MAX]: at low sample counts the albedo guards texture edges better than the
 /// noisy colour can, so the colour term may let more neighbours in. Chosen on the two
 /// fixtures with passes, where it adds 0.6–0.9 dB at 2 spp and at most 0.3 dB is lost at

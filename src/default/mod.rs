@@ -69,7 +69,9 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
         Features::none()
     } else {
         let noise = features::median_noise(&inv_sigma, p.sigma_i as f32);
-        features::loosen(&mut inv_sigma, noise);
+        if guides.albedo.is_some() {
+            features::loosen(&mut inv_sigma, noise);
+        }
         Features::new(guides, (w, h), pad, noise)
     };
     // 3.1: the values the power mean aggregates, v^κ
