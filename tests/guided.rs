@@ -257,3 +257,37 @@ fn normals_alone_cost_nothing() {
         }
     }
 }
+
+/// With passes, as without, one bright sample changes nothing outside its neighbourhood:
+/// the passes' scales come from a rounded median, which a single sample cannot move.
+#[test]
+fn one_bright_sample_stays_local_with_passes() {
+    let radius = awam::bench::influence_radius(&Params::DEFAULT);
+    for scene in ["checker_aov", "room"] {
+        let (image, guides) = frame(scene, &format!("{scene}_{:04}spp.exr", 8));
+        let base = awam::denoise_guided(&image, &guides, &Params::DEFAULT).unwrap();
+        let (w, h) = (image.width, image.height);
+        for (x, y, v) in [(40, 30, 1e6f32), (200, 150, 1e20), (0, 0, 1e3)] {
+            let mut bright = image.clone();
+            for p in &mut bright.color {
+                p[y * w + x] = v;
+            }
+            let out = awam::denoise_guided(&bright, &guides, &Params::DEFAULT).unwrap();
+            for yy in 0..h {
+                for xx in 0..w {
+                    if xx.abs_diff(x) <= radius && yy.abs_diff(y) <= radius {
+                        continue;
+                    }
+                    let i = yy * w + xx;
+                    for c in 0..3 {
+                        assert_eq!(
+                            out.image.color[c][i].to_bits(),
+                            base.image.color[c][i].to_bits(),
+                            "{scene}: a sample of {v} at ({x}, {y}) changed ({xx}, {yy})"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}

@@ -98,7 +98,14 @@ fn unit_normals(normal: &[Vec<f32>], n: usize) -> Vec<Vec<f32>> {
     out
 }
 
-/// The median noise level of a frame, in z units, from the passes' `1 / (σ_I · level)`.
+/// The median noise level is a multiple of 1/this: a few changed samples move the median
+/// by a few ranks, which changes the rounded value only if it lies very near a step, so
+/// the passes' scales keep the locality of docs/algorithm.md 3.7 (as the noise
+/// correlation's rounding does).
+const NOISE_STEPS: f32 = 256.0;
+
+/// The median noise level of a frame, in z units, from the passes' `1 / (σ_I · level)`,
+/// rounded to a multiple of 1/[`NOISE_STEPS`].
 pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
     let mut levels: Vec<f32> = inv_sigma.par_iter().map(|v| 1.0 / (v * sigma_i)).collect();
     if levels.is_empty() {
@@ -106,7 +113,7 @@ pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
     }
     let mid = levels.len() / 2;
     let (_, m, _) = levels.select_nth_unstable_by(mid, f32::total_cmp);
-    *m
+    (*m * NOISE_STEPS).round() / NOISE_STEPS
 }
 
 /// With an albedo, σ_I is multiplied by `1 + LOOSEN_SLOPE · (noise − LOOSEN_START)`, held to
