@@ -67,6 +67,35 @@ pub struct Denoised {
     pub summary: Summary,
 }
 
+impl Denoised {
+    /// The output of a run on `input`: its colour planes replaced by `color` (alpha and
+    /// transfer kept), with the masks and the summary they give.
+    pub(crate) fn new(
+        input: &Image,
+        color: Vec<Vec<f32>>,
+        noisy_mask: Vec<u8>,
+        firefly_mask: Vec<u8>,
+        counts: Counts,
+    ) -> Denoised {
+        let summary = Summary::from_masks(
+            input.width,
+            input.height,
+            &noisy_mask,
+            &firefly_mask,
+            counts,
+        );
+        Denoised {
+            image: Image {
+                color,
+                ..input.clone_without_color()
+            },
+            noisy_mask,
+            firefly_mask,
+            summary,
+        }
+    }
+}
+
 /// Sets `acc` to 255 wherever `channel` is non-zero: the per-pixel union of per-channel masks.
 pub(crate) fn merge_mask(acc: &mut [u8], channel: &[u8]) {
     for (a, &c) in acc.iter_mut().zip(channel) {

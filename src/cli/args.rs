@@ -2,6 +2,7 @@
 //! [`Method`]; nothing below the CLI sees a flag.
 
 use super::exit::usage;
+use super::resources::memory_limit;
 use crate::io;
 use crate::method::Method;
 use crate::params::{Params, Preset};
@@ -102,6 +103,30 @@ pub struct PassArgs {
     pub normal_range: NormalRangeArg,
 }
 
+/// What reading a file may take, shared by `denoise`, `eval` and `diff`.
+#[derive(Args, Debug, Clone)]
+pub struct LimitArgs {
+    /// Refuse images whose header declares more pixels than this.
+    #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
+    /// machine (or the cgroup of a farm task) has available]. A frame that would need more
+    /// is refused before it is decoded; frames in a batch run side by side only while they fit.
+    #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
+    pub max_memory: Option<u64>,
+}
+
+impl LimitArgs {
+    /// The limits of reading a file: `--max-pixels`, and `--max-memory` or what the machine
+    /// has available.
+    pub fn limits(&self) -> io::Limits {
+        io::Limits {
+            max_pixels: self.max_pixels,
+            max_bytes: memory_limit(self.max_memory),
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 #[command(
     after_help = "Two EXR files are compared on linear values (PSNR peak 1); otherwise on the 0-255 scale \
@@ -126,14 +151,8 @@ pub struct DiffArgs {
     /// --max-abs, or at the largest difference) as PNG.
     #[arg(long, value_name = "FILE.png")]
     pub diff_image: Option<PathBuf>,
-    /// Refuse images whose header declares more pixels than this.
-    #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
-    /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
-    /// machine (or the cgroup of a farm task) has available]. A frame that would need more
-    /// is refused before it is decoded; frames in a batch run side by side only while they fit.
-    #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
-    pub max_memory: Option<u64>,
+    #[command(flatten)]
+    pub limits: LimitArgs,
 }
 
 #[derive(Args, Debug)]
@@ -179,14 +198,8 @@ pub struct DenoiseArgs {
     /// Allow writing over the inputs (the default output when neither -o nor --out-dir is given).
     #[arg(long)]
     pub in_place: bool,
-    /// Refuse images whose header declares more pixels than this.
-    #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
-    /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
-    /// machine (or the cgroup of a farm task) has available]. A frame that would need more
-    /// is refused before it is decoded; frames in a batch run side by side only while they fit.
-    #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
-    pub max_memory: Option<u64>,
+    #[command(flatten)]
+    pub limits: LimitArgs,
     /// Worker threads, at most 1024; 0 uses every core. The output is the same for every
     /// value.
     #[arg(long, value_name = "N", default_value_t = 0, value_parser = parse_threads, allow_hyphen_values = true)]
@@ -318,14 +331,8 @@ pub struct EvalArgs {
     /// Montage magnification, 1 to 64 [default: 2 with --crop, else 1].
     #[arg(long, value_name = "N")]
     pub zoom: Option<usize>,
-    /// Refuse images whose header declares more pixels than this.
-    #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
-    /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
-    /// machine (or the cgroup of a farm task) has available]. A frame that would need more
-    /// is refused before it is decoded; frames in a batch run side by side only while they fit.
-    #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
-    pub max_memory: Option<u64>,
+    #[command(flatten)]
+    pub limits: LimitArgs,
     /// Worker threads, at most 1024; 0 uses every core.
     #[arg(long, value_name = "N", default_value_t = 0, value_parser = parse_threads, allow_hyphen_values = true)]
     pub threads: usize,

@@ -545,12 +545,12 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
         args.passes.spec(&job.item)?;
     }
     build_pool(args.threads)?;
-    let (max_memory, memory_source) = match args.max_memory {
+    let (max_memory, memory_source) = match args.limits.max_memory {
         Some(m) => (m, "--max-memory"),
         None => (io::available_memory(), "the memory available"),
     };
     let limits = io::Limits {
-        max_pixels: args.max_pixels,
+        max_pixels: args.limits.max_pixels,
         max_bytes: max_memory,
     };
     let start = Instant::now();

@@ -3,7 +3,6 @@
 use super::args::DiffArgs;
 use super::exit::usage;
 use super::files::check_format;
-use super::resources::memory_limit;
 use crate::eval::diff::{difference, false_colour};
 use crate::io::{self, Format};
 use anyhow::Context;
@@ -39,10 +38,7 @@ pub(super) fn run(args: &DiffArgs) -> anyhow::Result<ExitCode> {
             )));
         }
     }
-    let limits = io::Limits {
-        max_pixels: args.max_pixels,
-        max_bytes: memory_limit(args.max_memory),
-    };
+    let limits = args.limits.limits();
     let a = io::read_with(&args.a, &limits)
         .with_context(|| format!("can't read {}", args.a.display()))?;
     let b = io::read_with(&args.b, &limits)

@@ -6,7 +6,7 @@ use super::batch::Item;
 use super::exit::usage;
 use super::files::check_format;
 use super::json::json_str;
-use super::resources::{build_pool, memory_limit};
+use super::resources::build_pool;
 use crate::eval::figures::{psnr_chart, render_montage, Montage, Series};
 use crate::eval::{all_methods, compare_guided, spp_of, Cell};
 use crate::io::{self, Format};
@@ -102,10 +102,7 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
     args.passes.check()?;
     build_pool(args.threads)?;
 
-    let limits = io::Limits {
-        max_pixels: args.max_pixels,
-        max_bytes: memory_limit(args.max_memory),
-    };
+    let limits = args.limits.limits();
     let layer = args.passes.layer.as_deref();
     let reference = io::read_layer(&args.reference, &limits, layer)
         .with_context(|| format!("can't read {}", args.reference.display()))?;

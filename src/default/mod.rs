@@ -26,7 +26,7 @@ mod working;
 use crate::error::{Error, Result};
 use crate::guides::Guides;
 use crate::image::Image;
-use crate::output::{Denoised, Summary};
+use crate::output::Denoised;
 use crate::params::Params;
 use features::Features;
 use pass::PassInput;
@@ -106,18 +106,9 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     pass::run(&input_pass, &second, windows, p, rows, noisy, |u| {
         space.to_output(u)
     })?;
-    let mut summary = Summary::from_masks(w, h, &noisy_mask, &firefly_mask, entered.counts);
-    summary.albedo_clamped = features.albedo_clamped;
-    let image = Image {
-        color: out,
-        ..input.clone_without_color()
-    };
-    Ok(Denoised {
-        image,
-        noisy_mask,
-        firefly_mask,
-        summary,
-    })
+    let mut denoised = Denoised::new(input, out, noisy_mask, firefly_mask, entered.counts);
+    denoised.summary.albedo_clamped = features.albedo_clamped;
+    Ok(denoised)
 }
 
 /// How far the change of one input sample can travel in the default preset (docs/algorithm.md 3.7), in pixels

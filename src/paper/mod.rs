@@ -13,7 +13,7 @@ pub(crate) mod noise;
 
 use crate::error::Result;
 use crate::image::Image;
-use crate::output::{merge_mask, Denoised, Summary};
+use crate::output::{merge_mask, Denoised};
 use crate::params::Params;
 use crate::sanitize::{self, Counts};
 
@@ -54,17 +54,13 @@ pub(crate) fn run(input: &Image, params: &Params) -> Result<Denoised> {
         filter::reconstruct(&a1, &channel_mask, w, h, params, &mut out);
         color.push(out);
     }
-    let summary = Summary::from_masks(w, h, &noisy_mask, &firefly_mask, counts);
-    let image = Image {
+    Ok(Denoised::new(
+        input,
         color,
-        ..input.clone_without_color()
-    };
-    Ok(Denoised {
-        image,
         noisy_mask,
         firefly_mask,
-        summary,
-    })
+        counts,
+    ))
 }
 
 #[cfg(test)]
