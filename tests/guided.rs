@@ -77,17 +77,23 @@ fn frame(scene: &str, name: &str) -> (Image, Guides) {
     (image, guides)
 }
 
+/// Intel OIDN 2 (`hdr` filter, no passes) on the same frames, PSNR dB, as the team's
+/// peers script measured it (README "Render passes"), per scene at 2–32 spp.
+const OIDN_NO_PASSES: [(&str, [f64; 5]); 2] = [
+    ("checker_aov", [29.48, 31.33, 33.20, 35.06, 37.03]),
+    ("room", [28.29, 30.25, 31.91, 33.66, 35.54]),
+];
+
 /// The measured table: PSNR of the default preset with and without the passes, in every
 /// cell of both fixtures (`cargo test --test guided -- --nocapture` prints it). Passes must
-/// gain at least 0.9 dB at 2 spp and 1.4 dB at 4–32 spp (measured: at least +1.06 dB at 2
-/// spp and +1.50 dB at 4–32 spp, both in the room).
+/// gain at least 1.9 dB in every cell (measured: at least +2.10 dB, checker 8 spp), and
+/// with them awam must be ahead of OIDN without passes (measured: by 0.33 dB or more).
 #[test]
 fn passes_gain_in_every_cell_of_both_fixtures() {
-    let mut worst_high = f64::INFINITY;
     let mut worst = f64::INFINITY;
-    for scene in ["checker_aov", "room"] {
+    for (scene, oidn) in OIDN_NO_PASSES {
         let (reference, _) = frame(scene, &format!("{scene}_ref.exr"));
-        for spp in [2, 4, 8, 16, 32] {
+        for (spp, oidn) in [2, 4, 8, 16, 32].into_iter().zip(oidn) {
             let (image, guides) = frame(scene, &format!("{scene}_{spp:04}spp.exr"));
             let psnr = |g: &Guides| {
                 let out = awam::denoise_guided(&image, g, &Params::DEFAULT).unwrap();
@@ -98,19 +104,16 @@ fn passes_gain_in_every_cell_of_both_fixtures() {
             let (plain, with) = (psnr(&Guides::NONE), psnr(&guides));
             let gain = with - plain;
             println!("{scene} {spp:2} spp: {plain:.2} dB without passes, {with:.2} dB with ({gain:+.2} dB)");
+            assert!(
+                with > oidn + 0.1,
+                "{scene} {spp} spp: {with:.2} dB with passes, OIDN without them {oidn:.2} dB"
+            );
             worst = worst.min(gain);
-            if spp >= 4 {
-                worst_high = worst_high.min(gain);
-            }
         }
     }
     assert!(
-        worst >= 0.9,
+        worst >= 1.9,
         "the passes gained only {worst:.2} dB in some cell"
-    );
-    assert!(
-        worst_high >= 1.4,
-        "the passes gained only {worst_high:.2} dB in some cell at 4-32 spp"
     );
 }
 

@@ -1,22 +1,40 @@
-//! The render passes as feature planes of the filtering passes (docs/algorithm.md section 4):
-//! albedo held to [0, 1], normals made unit length, each divided by a scale, so that a
-//! neighbour's weight falls with its feature distance from the centre.
+//! The render passes as feature planes of the second filtering pass (docs/algorithm.md
+//! section 4): albedo held to [0, 1], normals made unit length, each divided by a scale, so
+//! that a neighbour's weight falls with its feature distance from the centre; and the
+//! settings of that pass's albedo regression (4.3).
 //!
 //! The scale grows with the frame's noise: at low sample counts the passes are as noisy as
 //! the beauty (they come from the same few samples), so they may only separate what
 //! differs clearly; at high counts they are clean and keep fine texture apart.
 
+use super::pass::Regression;
 use super::planes::Padded;
 use crate::guides::Guides;
 use rayon::prelude::*;
 
 /// The albedo's scale is this many times the frame's median noise level (in z units, about
-/// 0.34 at 2 spp and 0.08 at 32 spp on the box-filtered checker fixture).
-const ALBEDO_PER_NOISE: f32 = 4.5;
+/// 0.34 at 2 spp and 0.08 at 32 spp on the box-filtered checker fixture). It is loose
+/// (twice what was best before the albedo regression of the second pass): the weights need
+/// only keep clearly different materials apart, the regression brings back the texture
+/// they average over.
+const ALBEDO_PER_NOISE: f32 = 9.0;
 /// The albedo's scale is at least this (reflectance, summed over the three channels).
-const ALBEDO_MIN: f32 = 0.4;
+const ALBEDO_MIN: f32 = 0.8;
 /// ... and at most this.
-const ALBEDO_MAX: f32 = 2.0;
+const ALBEDO_MAX: f32 = 4.0;
+/// The albedo regression's ridge, in squared reflectance: a window whose albedo varies by
+/// much less than √ of it (0.03) is too flat for a slope.
+const REGRESSION_RIDGE: f32 = 1e-3;
+/// The centre's albedo in the regression is blended towards its first ring's mean by
+/// `BLEND_SLOPE · (noise − BLEND_START)`, held to [0, BLEND_MAX]: at 2–4 spp one pixel's
+/// albedo is as noisy as its colour (glass, metal, edges), and reading the fit at it would
+/// copy that noise into the output. Chosen on the two fixtures with passes (+0.3 to +0.5 dB
+/// at 2 spp, nothing at 8 spp and above, where the blend is 0).
+const BLEND_START: f32 = 0.2;
+/// See [`BLEND_START`].
+const BLEND_SLOPE: f32 = 5.0;
+/// See [`BLEND_START`].
+const BLEND_MAX: f32 = 0.5;
 /// The normals' scale (L1 distance of unit vectors): loose, since normals change smoothly
 /// over curved surfaces, which the passes should still average across.
 const NORMAL_SCALE: f32 = 1.0;
@@ -28,6 +46,10 @@ pub(crate) struct Features {
     pub(crate) planes: Vec<Padded>,
     /// Albedo samples that were outside [0, 1] (or not finite).
     pub(crate) albedo_clamped: usize,
+    /// The albedo's scale, if there is an albedo.
+    albedo_scale: Option<f32>,
+    /// The frame's median noise level the scales follow.
+    noise: f32,
 }
 
 impl Features {
@@ -36,6 +58,8 @@ impl Features {
         Features {
             planes: Vec::new(),
             albedo_clamped: 0,
+            albedo_scale: None,
+            noise: 0.0,
         }
     }
 
@@ -49,12 +73,14 @@ impl Features {
     ) -> Features {
         let mut planes = Vec::new();
         let mut albedo_clamped = 0;
+        let mut albedo_scale = None;
         if let Some(albedo) = &guides.albedo {
             albedo_clamped = albedo
                 .par_iter()
                 .map(|p| p.iter().filter(|v| !(0.0..=1.0).contains(*v)).count())
                 .sum();
             let scale = (ALBEDO_PER_NOISE * noise).clamp(ALBEDO_MIN, ALBEDO_MAX);
+            albedo_scale = Some(scale);
             let inv = 1.0 / scale;
             planes.extend(albedo.iter().map(|p| {
                 Padded::map(p, width, height, pad, |v| {
@@ -74,7 +100,23 @@ impl Features {
         Features {
             planes,
             albedo_clamped,
+            albedo_scale,
+            noise,
         }
+    }
+}
+
+impl Features {
+    /// The albedo regression of the second pass, for a beauty of `channels` colour
+    /// channels: with an albedo and an RGB beauty (each colour channel is fitted against
+    /// its own albedo channel), else none.
+    pub(crate) fn regression(&self, channels: usize) -> Option<Regression> {
+        let scale = self.albedo_scale?;
+        (channels == 3).then(|| Regression {
+            // the planes hold albedo / scale
+            ridge: REGRESSION_RIDGE / (scale * scale),
+            blend: (BLEND_SLOPE * (self.noise - BLEND_START)).clamp(0.0, BLEND_MAX),
+        })
     }
 }
 
@@ -118,14 +160,15 @@ pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
 
 /// With an albedo, σ_I is multiplied by `1 + LOOSEN_SLOPE · (noise − LOOSEN_START)`, held to
 /// [1, LOOSEN_MAX]: at low sample counts the albedo guards texture edges better than the
-/// noisy colour can, so the colour term may let more neighbours in. Chosen on the two
-/// fixtures with passes, where it adds 0.6–0.9 dB at 2 spp and at most 0.3 dB is lost at
-/// 16–32 spp (room).
+/// noisy colour can (and the second pass's albedo regression restores the texture both
+/// passes average over), so the colour term may let more neighbours in. Chosen on the two
+/// fixtures with passes, where it adds 0.6–1.2 dB at 2 spp and nothing from 16 spp (where
+/// the noise is below LOOSEN_START).
 const LOOSEN_START: f32 = 0.17;
 /// See [`LOOSEN_START`].
 const LOOSEN_SLOPE: f32 = 8.0;
 /// See [`LOOSEN_START`].
-const LOOSEN_MAX: f32 = 1.7;
+const LOOSEN_MAX: f32 = 2.5;
 
 /// Divides the passes' `1 / (σ_I · level)` by the σ_I multiplier for a frame of median
 /// noise level `noise` ([`LOOSEN_START`]).

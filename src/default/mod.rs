@@ -7,7 +7,9 @@
 //! 3. [`firefly`] (3.3): single and blob fireflies, graded, moved towards robust medians.
 //! 4. [`noise`] (3.4): the local noise level that scales every photometric weight.
 //! 5. [`pass`] (3.5): two filtering passes, a fixed 7×7 one whose result guides a second
-//!    whose window grows by the effective count of its neighbours.
+//!    whose window grows by the effective count of its neighbours; with render passes
+//!    ([`features`], section 4) the second also weighs by albedo and normal and fits the
+//!    colour to the albedo.
 //! 6. [`working`] again: the second pass's result back to the input's values.
 //!
 //! [`planes`] and [`sort`] hold what several stages share.
@@ -63,7 +65,7 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     // 3.4: ... and damps the stride-one differences the noise level is measured by
     let gain = correlation::noise_gain(rho);
     let mut inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
-    // 4: the render passes as feature planes of both passes, scaled by the noise; where
+    // 4: the render passes as feature planes of the second pass, scaled by the noise; where
     // they guard the edges, the colour term may be looser
     let features = if guides.is_empty() {
         Features::none()
@@ -81,6 +83,7 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
         z: &z,
         inv_sigma: &inv_sigma,
         features: &features.planes,
+        regression: None,
         width: w,
         height: h,
     };
@@ -90,11 +93,22 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     let first = FIRST_PASS_WINDOW.min(p.max_window);
     let mut second: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
     let rows = second.iter_mut().map(Padded::rows_mut).collect();
-    pass::run(&input_pass, &guide, (first, first), p, rows, None, |u| {
+    // the first pass reads no feature planes: its guide is sharper where the colour alone
+    // decides (0.1–0.3 dB better on both fixtures with passes, and faster)
+    let first_input = PassInput {
+        features: &[],
+        ..input_pass
+    };
+    pass::run(&first_input, &guide, (first, first), p, rows, None, |u| {
         space.to_z(u)
     })?;
     drop(guide);
-    // 3.5, pass 2: the growing window; its result back to the input's values
+    // 3.5, pass 2: the growing window, with the albedo regression (4.3) if there is an
+    // albedo; its result back to the input's values
+    let second_pass = PassInput {
+        regression: features.regression(nc),
+        ..input_pass
+    };
     let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; nc];
     let mut noisy_mask = vec![0u8; w * h];
     let rows = out
@@ -103,7 +117,7 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
         .collect();
     let noisy = Some(&mut noisy_mask[..]);
     let windows = (p.window, p.max_window);
-    pass::run(&input_pass, &second, windows, p, rows, noisy, |u| {
+    pass::run(&second_pass, &second, windows, p, rows, noisy, |u| {
         space.to_output(u)
     })?;
     let mut denoised = Denoised::new(input, out, noisy_mask, firefly_mask, entered.counts);

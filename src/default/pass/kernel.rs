@@ -60,6 +60,11 @@ struct Sums<const N: usize, const L: usize> {
     w: [f32; L],
     w2: [f32; L],
     acc: [[f32; L]; N],
+    /// With the albedo regression, per colour channel: Σ w·d, Σ w·d² and Σ w·d·x, d the
+    /// neighbour's albedo (of that channel, in feature units) minus the centre's.
+    d: [[f32; L]; N],
+    dd: [[f32; L]; N],
+    dx: [[f32; L]; N],
 }
 
 /// One group of `L` centres of a row and what every offset is compared with.
@@ -83,11 +88,12 @@ struct Centre<'a, const N: usize, const M: usize, const L: usize> {
 impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
     /// Adds the offsets of one ring: `BORDER` drops neighbours outside the image, `GROW`
     /// the centres that have stopped growing; `SQUARES` sums the squared weights (needed
-    /// only while a later ring may still be refused).
+    /// only while a later ring may still be refused); `REGRESS` the albedo regression's
+    /// sums.
     // Lane loops index several arrays in step: that is the shape the compiler vectorises.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
-    fn ring<const BORDER: bool, const GROW: bool, const SQUARES: bool>(
+    fn ring<const BORDER: bool, const GROW: bool, const SQUARES: bool, const REGRESS: bool>(
         &self,
         ring: &[Offset],
         s: &mut Sums<N, L>,
@@ -137,6 +143,17 @@ impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
                 for c in 0..N {
                     s.acc[c][k] += w * pn[c][k];
                 }
+                if REGRESS {
+                    // colour channel c against albedo channel c (planes 0–2)
+                    for c in 0..N {
+                        let a = c.min(M.saturating_sub(1));
+                        let d = fn_[a][k] - self.f[a][k];
+                        let wd = w * d;
+                        s.d[c][k] += wd;
+                        s.dd[c][k] += wd * d;
+                        s.dx[c][k] += wd * pn[c][k];
+                    }
+                }
             }
         }
     }
@@ -161,6 +178,23 @@ pub(crate) struct PassPlanes<'a, const N: usize, const M: usize> {
     pub(crate) r0: usize,
     pub(crate) n_eff: f32,
     pub(crate) inv_t: f32,
+    /// The albedo regression, if this pass makes one (the first three feature planes are
+    /// then the albedo, and `N` is 3).
+    pub(crate) regression: Option<Regression>,
+}
+
+/// The albedo regression of a pass (docs/algorithm.md 4.3): each colour channel is fitted
+/// over the window's weights as a linear function of its albedo channel, and the fit is
+/// read at the centre's albedo, so texture the weights averaged over comes back.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Regression {
+    /// Added to the albedo's weighted variance (feature units squared) before the slope
+    /// is taken: where the albedo hardly varies, the slope fades to 0 rather than amplify
+    /// noise.
+    pub(crate) ridge: f32,
+    /// How far the centre's albedo is moved towards the weighted mean of itself and its
+    /// first ring (0 to 1): at low sample counts the albedo of one pixel is noisy too.
+    pub(crate) blend: f32,
 }
 
 /// Filters row `y` into `out` (one row per plane; each value `finish`ed) and writes
@@ -190,6 +224,9 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             w: [0.0; L],
             w2: [0.0; L],
             acc: [[0.0; L]; N],
+            d: [[0.0; L]; N],
+            dd: [[0.0; L]; N],
+            dx: [[0.0; L]; N],
         };
         let zc: [[f32; L]; N] = std::array::from_fn(|c| load_part(p.z[c], i, n));
         let pc: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], index));
@@ -220,6 +257,9 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             index,
             planes: p,
         };
+        let regress = M >= 3 && p.regression.is_some();
+        // the mean albedo difference over the centre and its first ring
+        let mut first_ring_d = [[0f32; L]; N];
         for (ri, ring) in p.rings.iter().enumerate() {
             let growing = ri + 1 > p.r0;
             if growing {
@@ -236,20 +276,53 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             let masked = growing && centre.active[..n].contains(&0.0);
             // squared weights count only if the effective count is checked after this ring
             let squares = ri + 1 < p.rings.len() && p.rings.len() > p.r0;
+            macro_rules! go {
+                ($b:literal, $g:literal, $s:literal) => {
+                    if regress {
+                        centre.ring::<$b, $g, $s, true>(ring, &mut s)
+                    } else {
+                        centre.ring::<$b, $g, $s, false>(ring, &mut s)
+                    }
+                };
+            }
             match (inside, masked, squares) {
-                (true, false, false) => centre.ring::<false, false, false>(ring, &mut s),
-                (true, false, true) => centre.ring::<false, false, true>(ring, &mut s),
-                (true, true, false) => centre.ring::<false, true, false>(ring, &mut s),
-                (true, true, true) => centre.ring::<false, true, true>(ring, &mut s),
-                (false, false, false) => centre.ring::<true, false, false>(ring, &mut s),
-                (false, false, true) => centre.ring::<true, false, true>(ring, &mut s),
-                (false, true, false) => centre.ring::<true, true, false>(ring, &mut s),
-                (false, true, true) => centre.ring::<true, true, true>(ring, &mut s),
+                (true, false, false) => go!(false, false, false),
+                (true, false, true) => go!(false, false, true),
+                (true, true, false) => go!(false, true, false),
+                (true, true, true) => go!(false, true, true),
+                (false, false, false) => go!(true, false, false),
+                (false, false, true) => go!(true, false, true),
+                (false, true, false) => go!(true, true, false),
+                (false, true, true) => go!(true, true, true),
+            }
+            if regress && ri == 0 {
+                for c in 0..N {
+                    for k in 0..L {
+                        first_ring_d[c][k] = s.d[c][k] / s.w[k];
+                    }
+                }
             }
         }
-        for (c, o) in out.iter_mut().enumerate() {
-            for (k, o) in o[x..x + n].iter_mut().enumerate() {
-                *o = finish(s.acc[c][k] / s.w[k]);
+        if let (true, Some(r)) = (regress, p.regression) {
+            for (c, o) in out.iter_mut().enumerate() {
+                for (k, o) in o[x..x + n].iter_mut().enumerate() {
+                    let iw = 1.0 / s.w[k];
+                    let mean = s.acc[c][k] * iw;
+                    let d = s.d[c][k] * iw;
+                    let var = (s.dd[c][k] * iw - d * d).max(0.0) + r.ridge;
+                    let cov = s.dx[c][k] * iw - mean * d;
+                    // more albedo never means less light: a negative slope is noise
+                    let slope = (cov / var).max(0.0);
+                    // the fit at the (blended) centre's albedo, d = 0 (or the first ring's)
+                    let at = r.blend * first_ring_d[c][k];
+                    *o = finish((mean + slope * (at - d)).max(0.0));
+                }
+            }
+        } else {
+            for (c, o) in out.iter_mut().enumerate() {
+                for (k, o) in o[x..x + n].iter_mut().enumerate() {
+                    *o = finish(s.acc[c][k] / s.w[k]);
+                }
             }
         }
     }

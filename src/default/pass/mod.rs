@@ -13,10 +13,12 @@ use crate::cpu::Isa;
 use crate::error::Result;
 use crate::params::Params;
 use dispatch::filter_row_on;
+pub(crate) use kernel::Regression;
 use kernel::{rings, PassPlanes};
 use rayon::prelude::*;
 
 /// What a filtering pass needs besides its guide.
+#[derive(Clone, Copy)]
 pub(crate) struct PassInput<'a> {
     /// κ-transformed values (linear values for κ = 1), padded by the largest radius.
     pub(crate) values: &'a [Padded],
@@ -26,6 +28,9 @@ pub(crate) struct PassInput<'a> {
     pub(crate) inv_sigma: &'a [f32],
     /// Feature planes (none, 3 or 6), each divided by its scale, padded like the values.
     pub(crate) features: &'a [Padded],
+    /// The albedo regression, if this pass makes one: the first three feature planes are
+    /// then the albedo, and there are three colour channels.
+    pub(crate) regression: Option<Regression>,
     pub(crate) width: usize,
     pub(crate) height: usize,
 }
@@ -117,6 +122,7 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
         n_eff: p.min_clean as f32,
         // T = 0 (also written −0) never trusts the centre: 1/T is the largest finite
         // factor, not ∞, so that a zero distance gives weight 1 rather than 0 · ∞
+        regression: if M >= 3 { input.regression } else { None },
         inv_t: if p.threshold > 0.0 {
             (1.0 / p.threshold).min(f64::from(f32::MAX)) as f32
         } else {

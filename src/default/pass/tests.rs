@@ -13,6 +13,7 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
         guide,
         inv_sigma,
         features,
+        regression,
         size: (width, height),
         window: (window, max_window),
     } = case;
@@ -42,6 +43,12 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
             centre[i] = wc as f32;
             let (mut w, mut w2) = (wc, wc * wc);
             let mut acc: Vec<f64> = (0..nc).map(|c| wc * f64::from(values[c][i])).collect();
+            // the regression's sums: Σ w·d, Σ w·d², Σ w·d·x per colour channel, and Σ w·d
+            // over the centre and its first ring (the centre's own d is 0)
+            let mut sd = vec![0f64; nc];
+            let mut sdd = vec![0f64; nc];
+            let mut sdx = vec![0f64; nc];
+            let mut first_ring_d = vec![0f64; nc];
             for r in 1..=(max_window / 2) as isize {
                 if r > (window / 2) as isize && w * w >= p.min_clean as f64 * w2 {
                     break;
@@ -64,12 +71,32 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
                         w2 += wn * wn;
                         for c in 0..nc {
                             acc[c] += wn * f64::from(values[c][j]);
+                            if regression.is_some() {
+                                let d = f64::from(features[c][j] - features[c][i]);
+                                sd[c] += wn * d;
+                                sdd[c] += wn * d * d;
+                                sdx[c] += wn * d * f64::from(values[c][j]);
+                            }
                         }
+                    }
+                }
+                if r == 1 {
+                    for c in 0..nc {
+                        first_ring_d[c] = sd[c] / w;
                     }
                 }
             }
             for c in 0..nc {
-                out[c][i] = (acc[c] / w) as f32;
+                out[c][i] = match regression {
+                    None => (acc[c] / w) as f32,
+                    Some(r) => {
+                        let (mean, d) = (acc[c] / w, sd[c] / w);
+                        let var = (sdd[c] / w - d * d).max(0.0) + f64::from(r.ridge);
+                        let slope = ((sdx[c] / w - mean * d) / var).max(0.0);
+                        let at = f64::from(r.blend) * first_ring_d[c];
+                        (mean + slope * (at - d)).max(0.0) as f32
+                    }
+                };
             }
         }
     }
@@ -84,6 +111,8 @@ struct Case {
     inv_sigma: Vec<f32>,
     /// Feature planes, already divided by their scale.
     features: Vec<Vec<f32>>,
+    /// The albedo regression (the first three feature planes are then the albedo).
+    regression: Option<Regression>,
     size: (usize, usize),
     window: (usize, usize),
 }
@@ -104,6 +133,7 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
         padded(&case.features),
     );
     let input = PassInput {
+        regression: case.regression,
         values: &values,
         z: &case.z,
         inv_sigma: &case.inv_sigma,
@@ -147,7 +177,17 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
             ..Params::DEFAULT
         };
         let (width, height) = size;
-        for m in [0, 3, 6] {
+        let regression = Some(Regression {
+            ridge: 0.05,
+            blend: 0.4,
+        });
+        for (m, regression) in [
+            (0, None),
+            (3, None),
+            (6, None),
+            (3, regression),
+            (6, regression),
+        ] {
             let values = planes(width, height, 3, seed);
             let case = Case {
                 z: values
@@ -161,6 +201,7 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                     .map(|v| 1.0 + 4.0 * v.min(1.0))
                     .collect(),
                 features: planes(width, height, m, seed + 300),
+                regression,
                 size,
                 window,
             };
@@ -170,7 +211,7 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                 for (i, (g, w)) in got.iter().zip(want).enumerate() {
                     assert!(
                         (g - w).abs() <= 1e-4 * w.abs().max(1e-3),
-                        "seed {seed}, {m} features, plane {c} pixel {i}: {g} against {w}"
+                        "seed {seed}, {m} features, {regression:?}, plane {c} pixel {i}: {g} against {w}"
                     );
                 }
             }
@@ -191,9 +232,12 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                 assert_eq!(
                     bits(&got.0),
                     bits(&base.0),
-                    "{isa:?}, seed {seed}, {m} features"
+                    "{isa:?}, seed {seed}, {m} features, {regression:?}"
                 );
-                assert_eq!(got.1, base.1, "{isa:?}, seed {seed}, {m} features");
+                assert_eq!(
+                    got.1, base.1,
+                    "{isa:?}, seed {seed}, {m} features, {regression:?}"
+                );
             }
         }
     }
