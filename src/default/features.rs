@@ -90,12 +90,7 @@ impl Features {
             }));
         }
         if let Some(normal) = &guides.normal {
-            let inv = 1.0 / NORMAL_SCALE;
-            let unit = unit_normals(normal, width * height);
-            planes.extend(
-                unit.iter()
-                    .map(|p| Padded::map(p, width, height, pad, |v| v * inv)),
-            );
+            planes.extend(unit_normals(normal, (width, height), pad, 1.0 / NORMAL_SCALE));
         }
         Features {
             planes,
@@ -120,21 +115,31 @@ impl Features {
     }
 }
 
-/// Normals of unit length; a zero, non-finite or vanishing vector (a miss) becomes 0.
-fn unit_normals(normal: &[Vec<f32>], n: usize) -> Vec<Vec<f32>> {
-    let mut out = vec![vec![0f32; n]; 3];
-    let [x, y, z] = &mut out[..] else {
-        unreachable!("three planes")
-    };
-    x.par_iter_mut()
-        .zip(y.par_iter_mut())
-        .zip(z.par_iter_mut())
+/// Normals of unit length, times `scale`, padded by `pad`; a zero, non-finite or vanishing
+/// vector (a miss) becomes 0.
+fn unit_normals(
+    normal: &[Vec<f32>],
+    (width, height): (usize, usize),
+    pad: usize,
+    scale: f32,
+) -> [Padded; 3] {
+    let mut out = [(); 3].map(|_| Padded::zeros(width, height, pad));
+    let [x, y, z] = &mut out;
+    x.rows_mut()
+        .into_par_iter()
+        .zip(y.rows_mut())
+        .zip(z.rows_mut())
         .enumerate()
-        .for_each(|(i, ((x, y), z))| {
-            let v = [normal[0][i], normal[1][i], normal[2][i]];
-            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-            if len.is_finite() && len > 1e-6 {
-                (*x, *y, *z) = (v[0] / len, v[1] / len, v[2] / len);
+        .for_each(|(row, ((x, y), z))| {
+            for col in 0..width {
+                let i = row * width + col;
+                let v = [normal[0][i], normal[1][i], normal[2][i]];
+                let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                if len.is_finite() && len > 1e-6 {
+                    x[col] = v[0] / len * scale;
+                    y[col] = v[1] / len * scale;
+                    z[col] = v[2] / len * scale;
+                }
             }
         });
     out

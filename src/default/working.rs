@@ -126,7 +126,7 @@ impl Working {
         let v = from_power(u, self.kappa) * self.scale;
         let v = if v > f32::MAX { f32::MAX } else { v };
         if self.srgb {
-            255.0 * linear_to_srgb(v)
+            srgb_255(v)
         } else {
             v
         }
@@ -214,12 +214,29 @@ pub(crate) fn to_power(v: f32, kappa: f64) -> f32 {
 /// Inverse of [`to_power`], held within [0, VALUE_MAX] (the range of the values the mean
 /// is taken of: a κ < 0 mean of values so large that their powers all underflowed to 0
 /// is ∞ before the hold).
+#[inline(always)]
 pub(crate) fn from_power(v: f32, kappa: f64) -> f32 {
     if kappa == 1.0 {
         v
-    } else if kappa.abs() < KAPPA_ZERO {
+    } else {
+        from_other_power(v, kappa)
+    }
+}
+
+/// [`from_power`] for κ ≠ 1, out of line: inlined, its `exp` and `powf` were computed for
+/// every value and then discarded at κ = 1 (the compiler may evaluate both sides of a
+/// branch of pure arithmetic), a tenth of the default preset's time at 1920×1080.
+#[inline(never)]
+fn from_other_power(v: f32, kappa: f64) -> f32 {
+    if kappa.abs() < KAPPA_ZERO {
         v.exp().min(VALUE_MAX)
     } else {
         v.max(0.0).powf((1.0 / kappa) as f32).min(VALUE_MAX)
     }
+}
+
+/// 255 × the sRGB curve of `v`, out of line for the reason [`from_other_power`] is.
+#[inline(never)]
+fn srgb_255(v: f32) -> f32 {
+    255.0 * linear_to_srgb(v)
 }
