@@ -55,12 +55,20 @@ fn json_and_csv_agree_with_the_library() {
         json.contains(&format!("\"relmse\": {}", s.relmse.unwrap())),
         "{json}"
     );
+    assert!(
+        json.contains(&format!("\"lowfreq\": {}", s.lowfreq)),
+        "{json}"
+    );
     let row = csv.lines().nth(1).unwrap();
     assert!(
         row.contains(&format!(",noisy,,{},{},{},", s.mae, s.psnr, s.ssim)),
         "{row}"
     );
-    assert!(csv.starts_with("input,spp,method,params,mae,psnr,ssim,relmse,seconds\n"));
+    assert!(
+        row.contains(&format!(",{},{},", s.relmse.unwrap(), s.lowfreq)),
+        "{row}"
+    );
+    assert!(csv.starts_with("input,spp,method,params,mae,psnr,ssim,relmse,lowfreq,seconds\n"));
 }
 
 #[test]

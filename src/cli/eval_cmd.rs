@@ -258,19 +258,20 @@ fn name_width(rows: &[Row]) -> usize {
 fn score_table(rows: &[Row]) -> String {
     let width = name_width(rows);
     let mut s = format!(
-        "{:width$}  {:>5}  {:>8}  {:>8}  {:>7}  {:>9}\n",
-        "input", "spp", "MAE", "PSNR", "SSIM", "relMSE"
+        "{:width$}  {:>5}  {:>8}  {:>8}  {:>7}  {:>9}  {:>7}\n",
+        "input", "spp", "MAE", "PSNR", "SSIM", "relMSE", "LF-res"
     );
     for r in rows {
         let c = &r.cells[0].scores;
         let _ = writeln!(
             s,
-            "{}  {:>8.3}  {:>8}  {:>7.4}  {:>9}",
+            "{}  {:>8.3}  {:>8}  {:>7.4}  {:>9}  {:>7.3}",
             row_label(r, width),
             c.mae,
             fmt_psnr(c.psnr),
             c.ssim,
-            c.relmse.map_or("-".into(), |v| format!("{v:.5}"))
+            c.relmse.map_or("-".into(), |v| format!("{v:.5}")),
+            c.lowfreq
         );
     }
     s
@@ -316,7 +317,25 @@ fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
         }
         s.push('\n');
     }
-    s.push_str("(* best PSNR in the row)\n\nseconds per frame\n");
+    s.push_str("(* best PSNR in the row)\n\n");
+    let _ = writeln!(
+        s,
+        "low-frequency residual (RMS of the 0-255 error after a {b}x{b} box blur; lower is better)",
+        b = crate::eval::metrics::LOWFREQ_BOX
+    );
+    let _ = write!(s, "{:width$}  {:>5}", "input", "spp");
+    for n in &names {
+        let _ = write!(s, "  {n:>10}");
+    }
+    s.push('\n');
+    for r in rows {
+        s.push_str(&row_label(r, width));
+        for c in &r.cells {
+            let _ = write!(s, "  {:>10.3}", c.scores.lowfreq);
+        }
+        s.push('\n');
+    }
+    s.push_str("\nseconds per frame\n");
     let _ = write!(s, "{:width$}  {:>5}", "input", "spp");
     for n in names.iter().skip(1) {
         let _ = write!(s, "  {n:>10}");
@@ -355,7 +374,7 @@ fn json(rows: &[Row]) -> String {
     for r in rows {
         for c in &r.cells {
             recs.push(format!(
-                "  {{\"input\": {}, \"spp\": {}, \"method\": {}, \"params\": {}, \"mae\": {}, \"psnr\": {}, \"ssim\": {}, \"relmse\": {}, \"seconds\": {}, \"passes\": {}}}",
+                "  {{\"input\": {}, \"spp\": {}, \"method\": {}, \"params\": {}, \"mae\": {}, \"psnr\": {}, \"ssim\": {}, \"relmse\": {}, \"lowfreq\": {}, \"seconds\": {}, \"passes\": {}}}",
                 json_str(&r.input.display().to_string()),
                 r.spp.map_or("null".into(), |v| v.to_string()),
                 json_str(&c.method),
@@ -364,6 +383,7 @@ fn json(rows: &[Row]) -> String {
                 json_num(c.scores.psnr),
                 json_num(c.scores.ssim),
                 c.scores.relmse.map_or("null".into(), json_num),
+                json_num(c.scores.lowfreq),
                 json_num(c.seconds),
                 super::passes::json(if c.method == "awam" { &r.passes } else { &[] })
             ));
@@ -381,12 +401,12 @@ fn csv_field(v: &str) -> String {
 }
 
 fn csv(rows: &[Row]) -> String {
-    let mut s = String::from("input,spp,method,params,mae,psnr,ssim,relmse,seconds\n");
+    let mut s = String::from("input,spp,method,params,mae,psnr,ssim,relmse,lowfreq,seconds\n");
     for r in rows {
         for c in &r.cells {
             let _ = writeln!(
                 s,
-                "{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{}",
                 csv_field(&r.input.display().to_string()),
                 r.spp.map_or(String::new(), |v| v.to_string()),
                 c.method,
@@ -395,6 +415,7 @@ fn csv(rows: &[Row]) -> String {
                 c.scores.psnr,
                 c.scores.ssim,
                 c.scores.relmse.map_or(String::new(), |v| v.to_string()),
+                c.scores.lowfreq,
                 c.seconds
             );
         }

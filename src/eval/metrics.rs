@@ -78,6 +78,9 @@ pub struct Scores {
     pub ssim: f64,
     /// Relative MSE on linear values, `mean((x − r)² / (r² + 0.01))`; EXR only.
     pub relmse: Option<f64>,
+    /// The low-frequency residual ([`lowfreq_residual`]): the blotches grain removal
+    /// leaves, 0–255 scale.
+    pub lowfreq: f64,
 }
 
 /// MAE over all samples of two equally long sets of planes.
@@ -180,6 +183,53 @@ pub fn ssim_plane(a: &[f64], b: &[f64], w: usize, h: usize) -> f64 {
     s / mu_a.len() as f64
 }
 
+/// The side of the box blur of [`lowfreq_residual`].
+pub const LOWFREQ_BOX: usize = 15;
+
+/// The low-frequency residual: the RMS, over all pixels and colour planes, of the error
+/// `a − b` (planes on the 0–255 scale, `width × height` each) after a
+/// [`LOWFREQ_BOX`]×[`LOWFREQ_BOX`] box blur (each pixel the mean of the window cut to the
+/// image). Grain averages out under the blur; what is left is the error that varies slowly
+/// over the frame — the stains and blotches one sees on a flat wall — and any shift of
+/// colour or brightness.
+pub fn lowfreq_residual(a: &[Vec<f64>], b: &[Vec<f64>], width: usize, height: usize) -> f64 {
+    let r = LOWFREQ_BOX / 2;
+    let (mut s, mut n) = (0.0, 0usize);
+    for (pa, pb) in a.iter().zip(b) {
+        // the error, then its box sums along rows, then along columns, in a fixed order
+        let e: Vec<f64> = pa.iter().zip(pb).map(|(x, y)| x - y).collect();
+        let mut rows = vec![0.0; width * height];
+        for y in 0..height {
+            let line = &e[y * width..(y + 1) * width];
+            let mut prefix = vec![0.0; width + 1];
+            for x in 0..width {
+                prefix[x + 1] = prefix[x] + line[x];
+            }
+            for x in 0..width {
+                let (lo, hi) = (x.saturating_sub(r), (x + r + 1).min(width));
+                rows[y * width + x] = (prefix[hi] - prefix[lo]) / (hi - lo) as f64;
+            }
+        }
+        let mut prefix = vec![0.0; height + 1];
+        for x in 0..width {
+            for y in 0..height {
+                prefix[y + 1] = prefix[y] + rows[y * width + x];
+            }
+            for y in 0..height {
+                let (lo, hi) = (y.saturating_sub(r), (y + r + 1).min(height));
+                let m = (prefix[hi] - prefix[lo]) / (hi - lo) as f64;
+                s += m * m;
+                n += 1;
+            }
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        (s / n as f64).sqrt()
+    }
+}
+
 /// Relative MSE on linear values.
 pub fn relmse(a: &[Vec<f32>], reference: &[Vec<f32>]) -> f64 {
     let (mut s, mut n) = (0.0, 0usize);
@@ -233,6 +283,7 @@ pub fn score(
         psnr: psnr_of_mse(mse(&a, &r)),
         ssim,
         relmse,
+        lowfreq: lowfreq_residual(&a, &r, image.width, image.height),
     })
 }
 
@@ -242,6 +293,70 @@ mod tests {
 
     fn img(v: Vec<f32>, w: usize, h: usize) -> Image {
         Image::new(w, h, vec![v], None, Transfer::Srgb255).unwrap()
+    }
+
+    /// The slow twin of [`lowfreq_residual`]: every window summed directly.
+    fn lowfreq_reference(a: &[Vec<f64>], b: &[Vec<f64>], w: usize, h: usize) -> f64 {
+        let r = (LOWFREQ_BOX / 2) as isize;
+        let (mut s, mut n) = (0.0, 0);
+        for (pa, pb) in a.iter().zip(b) {
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let (mut sum, mut count) = (0.0, 0);
+                    for v in (y - r).max(0)..(y + r + 1).min(h as isize) {
+                        for u in (x - r).max(0)..(x + r + 1).min(w as isize) {
+                            let i = v as usize * w + u as usize;
+                            sum += pa[i] - pb[i];
+                            count += 1;
+                        }
+                    }
+                    let m = sum / f64::from(count);
+                    s += m * m;
+                    n += 1;
+                }
+            }
+        }
+        (s / f64::from(n)).sqrt()
+    }
+
+    #[test]
+    fn lowfreq_residual_matches_its_slow_twin_and_ignores_grain() {
+        let (w, h) = (37, 23);
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            (state >> 40) as f64 / (1u64 << 24) as f64
+        };
+        let a: Vec<Vec<f64>> = (0..2)
+            .map(|_| (0..w * h).map(|_| 255.0 * next()).collect())
+            .collect();
+        let b: Vec<Vec<f64>> = (0..2)
+            .map(|_| (0..w * h).map(|_| 255.0 * next()).collect())
+            .collect();
+        let got = lowfreq_residual(&a, &b, w, h);
+        let want = lowfreq_reference(&a, &b, w, h);
+        assert!((got - want).abs() < 1e-9 * want, "{got} against {want}");
+        // a constant error is all low frequency ...
+        let shifted: Vec<Vec<f64>> = b
+            .iter()
+            .map(|p| p.iter().map(|v| v + 3.0).collect())
+            .collect();
+        assert!((lowfreq_residual(&shifted, &b, w, h) - 3.0).abs() < 1e-9);
+        // ... a pixel-scale alternation of ±8 almost none (what a 15×15 mean leaves of it)
+        let grain: Vec<Vec<f64>> = b
+            .iter()
+            .map(|p| {
+                p.iter()
+                    .enumerate()
+                    .map(|(i, v)| v + if (i % w + i / w) % 2 == 0 { 8.0 } else { -8.0 })
+                    .collect()
+            })
+            .collect();
+        let g = lowfreq_residual(&grain, &b, w, h);
+        assert!(g < 0.5, "grain left {g}");
+        assert!((g - lowfreq_reference(&grain, &b, w, h)).abs() < 1e-9);
     }
 
     #[test]
