@@ -90,7 +90,12 @@ impl Features {
             }));
         }
         if let Some(normal) = &guides.normal {
-            planes.extend(unit_normals(normal, (width, height), pad, 1.0 / NORMAL_SCALE));
+            planes.extend(unit_normals(
+                normal,
+                (width, height),
+                pad,
+                1.0 / NORMAL_SCALE,
+            ));
         }
         Features {
             planes,
