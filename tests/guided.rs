@@ -294,3 +294,43 @@ fn one_bright_sample_stays_local_with_passes() {
         }
     }
 }
+
+/// The albedo regression extrapolates from the window's mean to the centre's albedo: with
+/// the largest samples the format allows, zeros, and an albedo of hard 0/1 texture (and a
+/// NaN), every output stays finite and non-negative.
+#[test]
+fn the_regression_stays_finite_on_extreme_samples() {
+    let (w, h) = (40, 32);
+    let mut rng = Rng(11);
+    let albedo: Vec<f32> = (0..w * h)
+        .map(|i| {
+            if ((i % w) / 2 + (i / w) / 2) % 2 == 0 {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let mut albedo = vec![albedo; 3];
+    albedo[1][5] = f32::NAN;
+    let color: Vec<Vec<f32>> = (0..3)
+        .map(|c| {
+            (0..w * h)
+                .map(|i| match (i + c) % 7 {
+                    0 => f32::MAX,
+                    1 => 0.0,
+                    _ => rng.unit() as f32 * albedo[c][i].max(0.0) * 1e30,
+                })
+                .collect()
+        })
+        .collect();
+    let image = Image::new(w, h, color, None, Transfer::Linear).unwrap();
+    let guides = Guides {
+        albedo: Some(albedo),
+        normal: None,
+    };
+    let out = awam::denoise_guided(&image, &guides, &Params::DEFAULT).unwrap();
+    for p in &out.image.color {
+        assert!(p.iter().all(|v| v.is_finite() && *v >= 0.0));
+    }
+}
