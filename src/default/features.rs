@@ -29,7 +29,7 @@ const REGRESSION_RIDGE: f32 = 1e-3;
 /// `BLEND_SLOPE · (noise − BLEND_START)`, held to [0, BLEND_MAX]: at 2–4 spp one pixel's
 /// albedo is as noisy as its colour (glass, metal, edges), and reading the fit at it would
 /// copy that noise into the output. Chosen on the two fixtures with passes (+0.3 to +0.5 dB
-/// at 2 spp, nothing at 8 spp and above, where the blend is 0).
+/// at 2 spp; from 8 spp the blend is at most 0.06).
 const BLEND_START: f32 = 0.2;
 /// See [`BLEND_START`].
 const BLEND_SLOPE: f32 = 5.0;
@@ -172,8 +172,8 @@ pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
 /// [1, LOOSEN_MAX]: at low sample counts the albedo guards texture edges better than the
 /// noisy colour can (and the second pass's albedo regression restores the texture both
 /// passes average over), so the colour term may let more neighbours in. Chosen on the two
-/// fixtures with passes, where it adds 0.6–1.2 dB at 2 spp and nothing from 16 spp (where
-/// the noise is below LOOSEN_START).
+/// fixtures with passes, where it adds 0.6–1.2 dB at 2 spp (the multiplier is then about
+/// 2.4; from 16 spp it is 1 on the checker and 1.05–1.25 on the room).
 const LOOSEN_START: f32 = 0.17;
 /// See [`LOOSEN_START`].
 const LOOSEN_SLOPE: f32 = 8.0;

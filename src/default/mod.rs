@@ -94,7 +94,7 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     let mut second: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
     let rows = second.iter_mut().map(Padded::rows_mut).collect();
     // the first pass reads no feature planes: its guide is sharper where the colour alone
-    // decides (0.1–0.3 dB better on both fixtures with passes, and faster)
+    // decides (up to 0.34 dB better, at 2–4 spp, on both fixtures with passes, and faster)
     let first_input = PassInput {
         features: &[],
         ..input_pass
