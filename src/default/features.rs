@@ -104,9 +104,7 @@ impl Features {
             noise,
         }
     }
-}
 
-impl Features {
     /// The albedo regression of the second pass, for a beauty of `channels` colour
     /// channels: with an albedo and an RGB beauty (each colour channel is fitted against
     /// its own albedo channel), else none.

@@ -38,10 +38,12 @@ pub(crate) struct PassInput<'a> {
 /// One filtering pass (the paper's steps 4–5 made fuzzy): every pixel becomes the weighted
 /// mean of its window, with spatial weight β^(−d), photometric weight
 /// exp(−(L1 guide distance) / (σ_I · noise)), and the centre's own weight
-/// exp(−(L1 distance of its z to the guide) / (T · σ_I · noise)). The window starts at
-/// `window` and grows ring by ring while (Σw)²/Σw² < `n_eff`, up to `max_window`.
-/// Writes `finish` of each result into `out` (per plane, its rows) and, if given, the
-/// noisy mask (centre weight below 0.5).
+/// exp(−(L1 distance of its z to the guide) / (T · σ_I · noise)); feature planes, if the
+/// input has them, add their L1 distance to the exponent (section 4.1). The window starts
+/// at `window` and grows ring by ring while (Σw)²/Σw² < `n_eff`, up to `max_window`. With
+/// the input's albedo regression (4.3) the result is the weighted linear fit in the albedo,
+/// read at the centre's, instead of the weighted mean. Writes `finish` of each result into
+/// `out` (per plane, its rows) and, if given, the noisy mask (centre weight below 0.5).
 pub(crate) fn run<F: Fn(f32) -> f32 + Sync>(
     input: &PassInput,
     guide: &[Padded],
