@@ -12,6 +12,13 @@ use std::path::{Path, PathBuf};
 const W: usize = 16;
 const H: usize = 12;
 
+/// `awam denoise SRC -o OUT` with `extra` arguments.
+fn denoise(src: &Path, out: &Path, extra: &[&dyn AsRef<std::ffi::OsStr>]) -> std::process::Output {
+    let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"denoise", &src, &"-o", &out];
+    args.extend_from_slice(extra);
+    awam(&args)
+}
+
 fn tmp() -> tempfile::TempDir {
     tempfile::tempdir().unwrap()
 }
@@ -294,7 +301,7 @@ fn a_blender_file_is_denoised_with_its_passes_and_kept_bit_for_bit() {
     assert!(p.notes.is_empty(), "{:?}", p.notes);
 
     let out = d.path().join("out.exr");
-    let o = awam(&[&"denoise", &src, &"-o", &out]);
+    let o = denoise(&src, &out, &[]);
     let err = expect_code(&o, 0);
     assert!(
         err.contains(": 16x12 ViewLayer.Combined RGBA, noisy"),
@@ -333,7 +340,7 @@ fn noisy_image_is_the_beauty_when_blender_denoised_combined() {
         io::read_layer(&src, &io::Limits::new(u64::MAX, u64::MAX), Some("Combined")).unwrap();
     assert_eq!(beauty_of(&by_layer), "ViewLayer.Combined");
     let out = d.path().join("out.exr");
-    expect_code(&awam(&[&"denoise", &src, &"-o", &out, &"--quiet"]), 0);
+    expect_code(&denoise(&src, &out, &[&"--quiet"]), 0);
     let noisy = [
         "ViewLayer.Noisy Image.R",
         "ViewLayer.Noisy Image.G",
@@ -344,15 +351,7 @@ fn noisy_image_is_the_beauty_when_blender_denoised_combined() {
     assert_only_beauty_changed(&src, &out, &noisy);
     let out2 = d.path().join("out2.exr");
     expect_code(
-        &awam(&[
-            &"denoise",
-            &src,
-            &"-o",
-            &out2,
-            &"--layer",
-            &"ViewLayer.Combined",
-            &"-q",
-        ]),
+        &denoise(&src, &out2, &[&"--layer", &"ViewLayer.Combined", &"-q"]),
         0,
     );
     assert_only_beauty_changed(
@@ -366,18 +365,11 @@ fn noisy_image_is_the_beauty_when_blender_denoised_combined() {
         ],
     );
     // a --layer that is not there names what is
-    let o = awam(&[&"denoise", &src, &"-o", &out2, &"--layer", &"Beauty2"]);
+    let o = denoise(&src, &out2, &[&"--layer", &"Beauty2"]);
     let err = expect_code(&o, 1);
     assert!(err.contains("ViewLayer.Noisy Image (A, B, G, R)"), "{err}");
     // nor one without colour channels
-    let o = awam(&[
-        &"denoise",
-        &src,
-        &"-o",
-        &out2,
-        &"--layer",
-        &"Denoising Depth",
-    ]);
+    let o = denoise(&src, &out2, &[&"--layer", &"Denoising Depth"]);
     let err = expect_code(&o, 1);
     assert!(err.contains("no R, G, B or Y channels"), "{err}");
 }
@@ -394,7 +386,7 @@ fn mitsuba_aovs_are_found() {
     assert_eq!(used(&p, PassKind::Normal).as_deref(), Some("sh_normal"));
     assert_eq!(used(&p, PassKind::Depth), None);
     let out = d.path().join("out.exr");
-    let o = awam(&[&"denoise", &src, &"-o", &out, &"--json"]);
+    let o = denoise(&src, &out, &[&"--json"]);
     expect_code(&o, 0);
     let json = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(
@@ -434,7 +426,7 @@ fn appleseed_parts_and_01_normals_are_recognised() {
     assert!(as_stored.guides.normal.unwrap()[0][0] >= 0.0);
 
     let out = d.path().join("out.exr");
-    let o = awam(&[&"denoise", &src, &"-o", &out]);
+    let o = denoise(&src, &out, &[]);
     let err = expect_code(&o, 0);
     assert!(
         err.contains("normal: normal") && err.contains("read as 2n-1"),
@@ -467,28 +459,17 @@ fn normals_neither_signed_nor_01_are_refused_with_a_way_out() {
     )]);
     write(&img, &src);
     let out = d.path().join("out.exr");
-    let err = expect_code(&awam(&[&"denoise", &src, &"-o", &out]), 1);
+    let err = expect_code(&denoise(&src, &out, &[]), 1);
     assert!(
         err.contains("the normal pass (N)") && err.contains("--normal-range"),
         "{err}"
     );
     assert!(!out.exists());
     expect_code(
-        &awam(&[
-            &"denoise",
-            &src,
-            &"-o",
-            &out,
-            &"--normal-range",
-            &"signed",
-            &"-q",
-        ]),
+        &denoise(&src, &out, &[&"--normal-range", &"signed", &"-q"]),
         0,
     );
-    expect_code(
-        &awam(&[&"denoise", &src, &"-o", &out, &"--normal", &"none", &"-q"]),
-        0,
-    );
+    expect_code(&denoise(&src, &out, &[&"--normal", &"none", &"-q"]), 0);
 }
 
 #[test]
@@ -552,16 +533,11 @@ fn passes_named_as_groups_or_files() {
     );
 
     let out = d.path().join("out.exr");
-    let o = awam(&[
-        &"denoise",
+    let o = denoise(
         &src,
-        &"-o",
         &out,
-        &"--normal",
-        &nfile,
-        &"--albedo",
-        &"Denoising Albedo",
-    ]);
+        &[&"--normal", &nfile, &"--albedo", &"Denoising Albedo"],
+    );
     let err = expect_code(&o, 0);
     assert!(
         err.contains(&format!("normal: file {}", nfile.display()))
@@ -576,10 +552,7 @@ fn a_missing_pass_names_the_groups_the_file_has() {
     let src = d.path().join("in.exr");
     write(&blender(false), &src);
     let out = d.path().join("out.exr");
-    let err = expect_code(
-        &awam(&[&"denoise", &src, &"-o", &out, &"--albedo", &"Diffuse Color"]),
-        1,
-    );
+    let err = expect_code(&denoise(&src, &out, &[&"--albedo", &"Diffuse Color"]), 1);
     assert!(
         err.contains("--albedo 'Diffuse Color': no such channel group")
             && err.contains("ViewLayer.Denoising Albedo (B, G, R)")
@@ -587,19 +560,13 @@ fn a_missing_pass_names_the_groups_the_file_has() {
         "{err}"
     );
     // a group without the channels of the pass
-    let err = expect_code(
-        &awam(&[&"denoise", &src, &"-o", &out, &"--normal", &"Depth"]),
-        1,
-    );
+    let err = expect_code(&denoise(&src, &out, &[&"--normal", &"Depth"]), 1);
     assert!(
         err.contains("ViewLayer.Depth (Z)") && err.contains("X, Y, Z"),
         "{err}"
     );
     // a missing file
-    let err = expect_code(
-        &awam(&[&"denoise", &src, &"-o", &out, &"--normal", &"nowhere/n.exr"]),
-        1,
-    );
+    let err = expect_code(&denoise(&src, &out, &[&"--normal", &"nowhere/n.exr"]), 1);
     assert!(err.contains("nowhere/n.exr"), "{err}");
     assert!(!out.exists());
 }
@@ -614,10 +581,7 @@ fn a_pass_of_another_size_is_an_error() {
         .save(&small)
         .unwrap();
     let out = d.path().join("out.exr");
-    let err = expect_code(
-        &awam(&[&"denoise", &src, &"-o", &out, &"--albedo", &small]),
-        1,
-    );
+    let err = expect_code(&denoise(&src, &out, &[&"--albedo", &small]), 1);
     assert!(err.contains("is 4x4; the image is 16x12"), "{err}");
     // a part of another size in the file itself
     let n = W * H;
@@ -643,13 +607,10 @@ fn a_pass_of_another_size_is_an_error() {
         ),
     ]);
     write(&img, &src);
-    let err = expect_code(&awam(&[&"denoise", &src, &"-o", &out]), 1);
+    let err = expect_code(&denoise(&src, &out, &[]), 1);
     assert!(err.contains("the albedo pass (albedo) is 8x6"), "{err}");
     // --aux none ignores it
-    let err = expect_code(
-        &awam(&[&"denoise", &src, &"-o", &out, &"--aux", &"none"]),
-        0,
-    );
+    let err = expect_code(&denoise(&src, &out, &[&"--aux", &"none"]), 0);
     assert!(!err.contains("albedo"), "{err}");
 }
 
@@ -659,50 +620,23 @@ fn aux_none_uses_no_pass_and_conflicts_with_a_named_one() {
     let src = d.path().join("in.exr");
     write(&blender(false), &src);
     let out = d.path().join("out.exr");
-    let o = awam(&[&"denoise", &src, &"-o", &out, &"--aux", &"none", &"--json"]);
+    let o = denoise(&src, &out, &[&"--aux", &"none", &"--json"]);
     expect_code(&o, 0);
     let json = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(json.contains(r#""passes": {}"#), "{json}");
     let err = expect_code(
-        &awam(&[
-            &"denoise",
-            &src,
-            &"-o",
-            &out,
-            &"--aux",
-            &"none",
-            &"--albedo",
-            &"albedo",
-        ]),
+        &denoise(&src, &out, &[&"--aux", &"none", &"--albedo", &"albedo"]),
         2,
     );
     assert!(err.contains("--aux none"), "{err}");
     // a baseline takes no pass; the paper preset ignores them, with a note
     let err = expect_code(
-        &awam(&[
-            &"denoise",
-            &src,
-            &"-o",
-            &out,
-            &"--method",
-            &"median",
-            &"--normal",
-            &"N",
-        ]),
+        &denoise(&src, &out, &[&"--method", &"median", &"--normal", &"N"]),
         2,
     );
     assert!(err.contains("--method awam"), "{err}");
     let err = expect_code(
-        &awam(&[
-            &"denoise",
-            &src,
-            &"-o",
-            &out,
-            &"--preset",
-            &"paper",
-            &"--normal",
-            &"N",
-        ]),
+        &denoise(&src, &out, &[&"--preset", &"paper", &"--normal", &"N"]),
         0,
     );
     assert!(
@@ -729,10 +663,7 @@ fn a_file_without_a_beauty_lists_its_groups() {
         )]),
         &src,
     );
-    let err = expect_code(
-        &awam(&[&"denoise", &src, &"-o", &d.path().join("o.exr")]),
-        1,
-    );
+    let err = expect_code(&denoise(&src, &d.path().join("o.exr"), &[]), 1);
     assert!(
         err.contains("N (X, Y, Z)") && err.contains("--layer"),
         "{err}"
@@ -793,14 +724,7 @@ fn batches_take_pass_files_from_templates_and_frame_patterns() {
     // a frame pattern for an input that is not a frame
     let single = d.path().join("shot.0001.exr");
     let err = expect_code(
-        &awam(&[
-            &"denoise",
-            &single,
-            &"-o",
-            &d.path().join("x.exr"),
-            &"--normal",
-            &npattern,
-        ]),
+        &denoise(&single, &d.path().join("x.exr"), &[&"--normal", &npattern]),
         2,
     );
     assert!(err.contains("frame pattern"), "{err}");
@@ -932,7 +856,7 @@ fn a_real_blender_frame_is_read_with_its_passes_and_written_back() {
     );
     let d = tmp();
     let out = d.path().join("out.exr");
-    let err = expect_code(&awam(&[&"denoise", &src, &"-o", &out]), 0);
+    let err = expect_code(&denoise(&src, &out, &[]), 0);
     assert!(
         err.contains("albedo: ViewLayer.Denoising Albedo, normal: ViewLayer.Denoising Normal"),
         "{err}"
@@ -951,7 +875,7 @@ fn a_real_mitsuba_aov_frame_is_read_with_its_passes_and_written_back() {
     assert!(p.notes.is_empty(), "{:?}", p.notes);
     let d = tmp();
     let out = d.path().join("out.exr");
-    expect_code(&awam(&[&"denoise", &src, &"-o", &out, &"-q"]), 0);
+    expect_code(&denoise(&src, &out, &[&"-q"]), 0);
     assert_only_beauty_changed(&src, &out, &["R", "G", "B"]);
 }
 
@@ -1045,22 +969,12 @@ fn skip_existing_reads_the_output_with_the_same_layer() {
     let src = d.path().join("in.exr");
     write(&img, &src);
     let out = d.path().join("out.exr");
-    let err = expect_code(&awam(&[&"denoise", &src, &"-o", &out]), 1);
+    let err = expect_code(&denoise(&src, &out, &[]), 1);
     assert!(
         err.contains("DiffCol (B, G, R)") && err.contains("--layer"),
         "{err}"
     );
-    let run = || {
-        awam(&[
-            &"denoise",
-            &src,
-            &"-o",
-            &out,
-            &"--layer",
-            &"DiffCol",
-            &"--skip-existing",
-        ])
-    };
+    let run = || denoise(&src, &out, &[&"--layer", &"DiffCol", &"--skip-existing"]);
     let err = expect_code(&run(), 0);
     assert!(err.contains("albedo: albedo"), "{err}");
     let err = expect_code(&run(), 0);
@@ -1081,11 +995,8 @@ fn the_passes_reach_the_denoiser_in_denoise_and_in_eval() {
     let reference = common::fixture("room", "room_ref.exr");
     let d = tmp();
     let (with, without) = (d.path().join("with.exr"), d.path().join("without.exr"));
-    expect_code(&awam(&[&"denoise", &src, &"-o", &with, &"-q"]), 0);
-    expect_code(
-        &awam(&[&"denoise", &src, &"-o", &without, &"-q", &"--aux", &"none"]),
-        0,
-    );
+    expect_code(&denoise(&src, &with, &[&"-q"]), 0);
+    expect_code(&denoise(&src, &without, &[&"-q", &"--aux", &"none"]), 0);
     assert_ne!(
         std::fs::read(&with).unwrap(),
         std::fs::read(&without).unwrap()
