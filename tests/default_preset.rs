@@ -454,3 +454,95 @@ fn a_few_bright_samples_change_nothing_outside_their_neighbourhood() {
         }
     }
 }
+
+/// A dark noisy frame (each sample the mean of `spp` exponential draws around `bg`, as a
+/// path tracer's diffuse pixels are) with a noiseless 2×2 light of level `light` whose top
+/// left is `(lx, ly)`.
+fn small_light(bg: f32, light: f32, spp: usize, (lx, ly): (usize, usize), seed: u64) -> Image {
+    let (w, h) = (96, 72);
+    let mut rng = Rng(seed);
+    let planes = (0..3)
+        .map(|_| {
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    if (lx..lx + 2).contains(&x) && (ly..ly + 2).contains(&y) {
+                        light
+                    } else {
+                        let s: f64 = (0..spp).map(|_| -(1.0 - rng.unit()).ln()).sum();
+                        bg * (s / spp as f64) as f32
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    Image::new(w, h, planes, None, Transfer::Linear).unwrap()
+}
+
+#[test]
+fn a_small_light_keeps_its_energy() {
+    // The energy of a 2×2 light above the background, summed over the 10×10 box around it,
+    // stays within 10% of the light's true energy, from 20× to 1000× the background at 2–8
+    // spp, with and without render passes whose albedo marks the light as black or white.
+    // Before the loosening cap (features::LOOSEN_CAP), the passes at 2–4 spp kept only
+    // 66–85% of it. Fainter lights are not asserted: at 6–15× the background the box's
+    // residual noise alone moves the sum by up to 25%.
+    let normal = Some(vec![
+        vec![0.0; 96 * 72],
+        vec![0.0; 96 * 72],
+        vec![1.0; 96 * 72],
+    ]);
+    let mut seed = 7;
+    for (bg, spp) in [(0.02f32, 2), (0.02, 4), (0.05, 8)] {
+        for light in [1.0f32, 5.0, 20.0] {
+            for at in [(40, 30), (61, 17)] {
+                seed += 1;
+                let img = small_light(bg, light, spp, at, seed);
+                let albedo = |emitter: f32| {
+                    let mut a = vec![0.5f32; 96 * 72];
+                    for y in at.1..at.1 + 2 {
+                        for x in at.0..at.0 + 2 {
+                            a[y * 96 + x] = emitter;
+                        }
+                    }
+                    Some(vec![a.clone(), a.clone(), a])
+                };
+                let runs = [
+                    ("no passes", awam::Guides::NONE),
+                    (
+                        "black emitter albedo",
+                        awam::Guides {
+                            albedo: albedo(0.0),
+                            normal: normal.clone(),
+                        },
+                    ),
+                    (
+                        "white emitter albedo",
+                        awam::Guides {
+                            albedo: albedo(1.0),
+                            normal: normal.clone(),
+                        },
+                    ),
+                ];
+                for (label, guides) in runs {
+                    let out = awam::denoise_guided(&img, &guides, &Params::DEFAULT).unwrap();
+                    for c in 0..3 {
+                        let mut energy = 0f64;
+                        for y in at.1 - 4..at.1 + 6 {
+                            for x in at.0 - 4..at.0 + 6 {
+                                energy += f64::from(out.image.color[c][y * 96 + x]) - f64::from(bg);
+                            }
+                        }
+                        let truth = 4.0 * f64::from(light - bg);
+                        let ratio = energy / truth;
+                        assert!(
+                            (0.9..=1.1).contains(&ratio),
+                            "light {light} on {bg} at {spp} spp, {at:?}, {label}, channel {c}: \
+                             {ratio:.3} of its energy"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}

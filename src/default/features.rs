@@ -178,10 +178,25 @@ const LOOSEN_SLOPE: f32 = 8.0;
 /// See [`LOOSEN_START`].
 const LOOSEN_MAX: f32 = 2.5;
 
-/// Divides the passes' `1 / (σ_I · level)` by the σ_I multiplier for a frame of median
-/// noise level `noise` ([`LOOSEN_START`]).
-pub(crate) fn loosen(inv_sigma: &mut [f32], noise: f32) {
+/// A pixel's level is loosened to at most `LOOSEN_CAP · m · noise` (see [`loosen`]): 2
+/// keeps a 2×2 light at 20× its background within 8% of its energy at 2–8 spp (at most
+/// −0.11 dB on the fixtures with passes at 2 spp, nothing from 8 spp); 1 costs up to
+/// −0.44 dB, 3 already lets the light lose 30%.
+const LOOSEN_CAP: f32 = 2.0;
+
+/// Divides the passes' `1 / (σ_I · level)` by the σ_I multiplier `m` for a frame of median
+/// noise level `noise` ([`LOOSEN_START`]), but never loosens a pixel's level past
+/// [`LOOSEN_CAP`]` · m · noise`: a level well above the frame's median is raised by
+/// structure the albedo does not guard (a small light or highlight on a surface of one
+/// albedo raises all four second differences around it), and loosening it there spread a
+/// 2×2 light into its surroundings (a quarter to a third of its energy at 2 spp). So the
+/// level becomes `max(level, min(m · level, LOOSEN_CAP · m · noise))`.
+pub(crate) fn loosen(inv_sigma: &mut [f32], noise: f32, sigma_i: f32) {
     let m = (1.0 + LOOSEN_SLOPE * (noise - LOOSEN_START)).clamp(1.0, LOOSEN_MAX);
     let inv = 1.0 / m;
-    inv_sigma.iter_mut().for_each(|v| *v *= inv);
+    // 1 / (σ_I · the largest level loosening may reach)
+    let at_cap = 1.0 / (sigma_i * LOOSEN_CAP * m * noise);
+    inv_sigma
+        .iter_mut()
+        .for_each(|v| *v = v.min((*v * inv).max(at_cap)));
 }

@@ -72,7 +72,7 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     } else {
         let noise = features::median_noise(&inv_sigma, p.sigma_i as f32);
         if guides.albedo.is_some() {
-            features::loosen(&mut inv_sigma, noise);
+            features::loosen(&mut inv_sigma, noise, p.sigma_i as f32);
         }
         Features::new(guides, (w, h), pad, noise)
     };
