@@ -455,11 +455,15 @@ fn a_few_bright_samples_change_nothing_outside_their_neighbourhood() {
     }
 }
 
+/// The size of [`small_light`]'s frames.
+const LIGHT_W: usize = 96;
+const LIGHT_H: usize = 72;
+
 /// A dark noisy frame (each sample the mean of `spp` exponential draws around `bg`, as a
 /// path tracer's diffuse pixels are) with a noiseless 2×2 light of level `light` whose top
 /// left is `(lx, ly)`.
 fn small_light(bg: f32, light: f32, spp: usize, (lx, ly): (usize, usize), seed: u64) -> Image {
-    let (w, h) = (96, 72);
+    let (w, h) = (LIGHT_W, LIGHT_H);
     let mut rng = Rng(seed);
     let planes = (0..3)
         .map(|_| {
@@ -484,13 +488,13 @@ fn a_small_light_keeps_its_energy() {
     // The energy of a 2×2 light above the background, summed over the 10×10 box around it,
     // stays within 10% of the light's true energy, from 20× to 1000× the background at 2–8
     // spp, with and without render passes whose albedo marks the light as black or white.
-    // Before the loosening cap (features::LOOSEN_CAP), the passes at 2–4 spp kept only
-    // 66–85% of it. Fainter lights are not asserted: at 6–15× the background the box's
+    // Before the loosening cap (features::LOOSEN_CAP), passes marking it black kept only
+    // 66–75% of it at 2 spp. Fainter lights are not asserted: at 6–15× the background the box's
     // residual noise alone moves the sum by up to 25%.
     let normal = Some(vec![
-        vec![0.0; 96 * 72],
-        vec![0.0; 96 * 72],
-        vec![1.0; 96 * 72],
+        vec![0.0; LIGHT_W * LIGHT_H],
+        vec![0.0; LIGHT_W * LIGHT_H],
+        vec![1.0; LIGHT_W * LIGHT_H],
     ]);
     let mut seed = 7;
     for (bg, spp) in [(0.02f32, 2), (0.02, 4), (0.05, 8)] {
@@ -499,10 +503,10 @@ fn a_small_light_keeps_its_energy() {
                 seed += 1;
                 let img = small_light(bg, light, spp, at, seed);
                 let albedo = |emitter: f32| {
-                    let mut a = vec![0.5f32; 96 * 72];
+                    let mut a = vec![0.5f32; LIGHT_W * LIGHT_H];
                     for y in at.1..at.1 + 2 {
                         for x in at.0..at.0 + 2 {
-                            a[y * 96 + x] = emitter;
+                            a[y * LIGHT_W + x] = emitter;
                         }
                     }
                     Some(vec![a.clone(), a.clone(), a])
@@ -530,7 +534,8 @@ fn a_small_light_keeps_its_energy() {
                         let mut energy = 0f64;
                         for y in at.1 - 4..at.1 + 6 {
                             for x in at.0 - 4..at.0 + 6 {
-                                energy += f64::from(out.image.color[c][y * 96 + x]) - f64::from(bg);
+                                energy +=
+                                    f64::from(out.image.color[c][y * LIGHT_W + x]) - f64::from(bg);
                             }
                         }
                         let truth = 4.0 * f64::from(light - bg);
