@@ -29,12 +29,14 @@ const REGRESSION_RIDGE: f32 = 1e-3;
 /// `BLEND_SLOPE · (noise − BLEND_START)`, held to [0, BLEND_MAX]: at 2–4 spp one pixel's
 /// albedo is as noisy as its colour (glass, metal, edges), and reading the fit at it would
 /// copy that noise into the output. Chosen on the two fixtures with passes (+0.3 to +0.5 dB
-/// at 2 spp; from 8 spp the blend is at most 0.06).
+/// at 2 spp; from 8 spp the blend is at most 0.06); the maximum raised from 0.5 to 0.7 with
+/// the looser colour term of [`LOOSEN_START`] (+0.1 to +0.2 dB at 2 spp on the 256×192
+/// fixtures).
 const BLEND_START: f32 = 0.2;
 /// See [`BLEND_START`].
 const BLEND_SLOPE: f32 = 5.0;
 /// See [`BLEND_START`].
-const BLEND_MAX: f32 = 0.5;
+const BLEND_MAX: f32 = 0.7;
 /// The normals' scale (L1 distance of unit vectors): loose, since normals change smoothly
 /// over curved surfaces, which the passes should still average across.
 const NORMAL_SCALE: f32 = 1.0;
@@ -167,22 +169,25 @@ pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
 }
 
 /// With an albedo, σ_I is multiplied by `1 + LOOSEN_SLOPE · (noise − LOOSEN_START)`, held to
-/// [1, LOOSEN_MAX]: at low sample counts the albedo guards texture edges better than the
-/// noisy colour can (and the second pass's albedo regression restores the texture both
-/// passes average over), so the colour term may let more neighbours in. Chosen on the two
-/// fixtures with passes, where it adds 0.6–1.2 dB at 2 spp (the multiplier is then about
-/// 2.4; from 16 spp it is 1 on the checker and 1.05–1.25 on the room).
-const LOOSEN_START: f32 = 0.17;
+/// [1, LOOSEN_MAX]: the albedo guards texture edges better than the noisy colour can (and
+/// the second pass's albedo regression restores the texture both passes average over), so
+/// the colour term may let more neighbours in. Chosen on the three fixtures with passes:
+/// the multiplier is 2.5 (its maximum) at 2–4 spp, 2.1–2.5 at 8 spp, 1.2–2.4 at 16 spp
+/// and 1 at 32 spp (except on the 256×192 room, 2.15, whose level pixel-scale texture
+/// raises). Starting at 0.17 with slope 8, as before, was 0.2–1.0 dB worse at 8 spp and up
+/// to 0.5 dB at 16 spp.
+const LOOSEN_START: f32 = 0.08;
 /// See [`LOOSEN_START`].
-const LOOSEN_SLOPE: f32 = 8.0;
+const LOOSEN_SLOPE: f32 = 12.0;
 /// See [`LOOSEN_START`].
 const LOOSEN_MAX: f32 = 2.5;
 
-/// A pixel's level is loosened to at most `LOOSEN_CAP · m · noise` (see [`loosen`]): 2
-/// keeps a 2×2 light at 20× its background within 8% of its energy at 2–8 spp (at most
-/// −0.11 dB on the fixtures with passes at 2 spp, nothing from 8 spp); 1 costs up to
-/// −0.44 dB, 3 already lets the light lose 30%.
-const LOOSEN_CAP: f32 = 2.0;
+/// A pixel's level is loosened to at most `LOOSEN_CAP · m · noise` (see [`loosen`]): 1.5
+/// keeps a 2×2 light at 20× its background within 10% of its energy at 2–8 spp; 2 let one
+/// at 50× lose 14% at 2 spp, where the multiplier is at its maximum. Against no cap, on the
+/// fixtures with passes, it costs up to 0.2 dB on the checker and room_hd and gains up to
+/// 0.2 dB on the room.
+const LOOSEN_CAP: f32 = 1.5;
 
 /// Divides the passes' `1 / (σ_I · level)` by the σ_I multiplier `m` for a frame of median
 /// noise level `noise` ([`LOOSEN_START`]), but never loosens a pixel's level past
