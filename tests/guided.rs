@@ -86,8 +86,8 @@ const OIDN_NO_PASSES: [(&str, [f64; 5]); 2] = [
 
 /// The measured table: PSNR of the default preset with and without the passes, in every
 /// cell of both fixtures (`cargo test --test guided -- --nocapture` prints it). Passes must
-/// gain at least 1.9 dB in every cell (measured: at least +2.10 dB, checker 8 spp), and
-/// with them awam must be ahead of OIDN without passes (measured: by 0.33 dB or more).
+/// gain at least 1.9 dB in every cell (measured: at least +2.17 dB, checker 4 spp), and
+/// with them awam must be ahead of OIDN without passes (measured: by 0.60 dB or more).
 #[test]
 fn passes_gain_in_every_cell_of_both_fixtures() {
     let mut worst = f64::INFINITY;
@@ -256,6 +256,36 @@ fn normals_alone_cost_nothing() {
             assert!(
                 change > -0.2,
                 "{scene} {spp} spp: normals alone {change:+.2} dB"
+            );
+        }
+    }
+}
+
+/// An albedo that carries nothing (one value everywhere, as a broken pass or a renderer
+/// that writes a placeholder would give) must cost nothing against no passes: the looser
+/// colour term needs albedo edges to guard (measured: −0.06 to +0.12 dB; before the
+/// loosening was gated by the albedo's spread, up to −1.9 dB).
+#[test]
+fn a_constant_albedo_costs_nothing() {
+    for scene in ["checker_aov", "room"] {
+        let (reference, _) = frame(scene, &format!("{scene}_ref.exr"));
+        for spp in [2, 8, 32] {
+            let (image, guides) = frame(scene, &format!("{scene}_{spp:04}spp.exr"));
+            let n = image.width * image.height;
+            let flat = Guides {
+                albedo: Some(vec![vec![0.5; n]; 3]),
+                normal: guides.normal,
+            };
+            let psnr = |g: &Guides| {
+                let out = awam::denoise_guided(&image, g, &Params::DEFAULT).unwrap();
+                score(&out.image, Storage::ExrHalf, &reference, Storage::ExrHalf)
+                    .unwrap()
+                    .psnr
+            };
+            let change = psnr(&flat) - psnr(&Guides::NONE);
+            assert!(
+                change > -0.2,
+                "{scene} {spp} spp: a constant albedo {change:+.2} dB"
             );
         }
     }

@@ -31,7 +31,7 @@ const REGRESSION_RIDGE: f32 = 1e-3;
 /// copy that noise into the output. Chosen on the two fixtures with passes (+0.3 to +0.5 dB
 /// at 2 spp; from 8 spp the blend is at most 0.06); the maximum raised from 0.5 to 0.7 with
 /// the looser colour term of [`LOOSEN_START`] (+0.1 to +0.2 dB at 2 spp on the 256×192
-/// fixtures).
+/// fixtures, measured before the gate of [`LOOSEN_SPREAD`]).
 const BLEND_START: f32 = 0.2;
 /// See [`BLEND_START`].
 const BLEND_SLOPE: f32 = 5.0;
@@ -174,8 +174,8 @@ pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
 /// the colour term may let more neighbours in. Chosen on the three fixtures with passes:
 /// the multiplier is 2.5 (its maximum) at 2–4 spp, 2.1–2.5 at 8 spp, 1.2–2.4 at 16 spp
 /// and 1 at 32 spp (except on the 256×192 room, 2.15, whose level pixel-scale texture
-/// raises). Starting at 0.17 with slope 8, as before, was 0.2–1.0 dB worse at 8 spp and up
-/// to 0.5 dB at 16 spp.
+/// raises). Starting at 0.17 with slope 8, as before, is 0.2–0.75 dB worse at 8 spp and
+/// up to 0.33 dB at 16 spp (both with the gate of [`LOOSEN_SPREAD`]).
 const LOOSEN_START: f32 = 0.08;
 /// See [`LOOSEN_START`].
 const LOOSEN_SLOPE: f32 = 12.0;
@@ -185,23 +185,139 @@ const LOOSEN_MAX: f32 = 2.5;
 /// A pixel's level is loosened to at most `LOOSEN_CAP · m · noise` (see [`loosen`]): 1.5
 /// keeps a 2×2 light at 20× its background within 10% of its energy at 2–8 spp; 2 let one
 /// at 50× lose 14% at 2 spp, where the multiplier is at its maximum. Against no cap, on the
-/// fixtures with passes, it costs up to 0.2 dB on the checker and room_hd and gains up to
-/// 0.2 dB on the room.
+/// fixtures with passes, it cost up to 0.2 dB on the checker and room_hd and gained up to
+/// 0.2 dB on the room (measured before the gate of [`LOOSEN_SPREAD`]).
 const LOOSEN_CAP: f32 = 1.5;
 
-/// Divides the passes' `1 / (σ_I · level)` by the σ_I multiplier `m` for a frame of median
-/// noise level `noise` ([`LOOSEN_START`]), but never loosens a pixel's level past
-/// [`LOOSEN_CAP`]` · m · noise`: a level well above the frame's median is raised by
-/// structure the albedo does not guard (a small light or highlight on a surface of one
-/// albedo raises all four second differences around it), and loosening it there spread a
-/// 2×2 light into its surroundings (a quarter to a third of its energy at 2 spp). So the
-/// level becomes `max(level, min(m · level, LOOSEN_CAP · m · noise))`.
-pub(crate) fn loosen(inv_sigma: &mut [f32], noise: f32, sigma_i: f32) {
+/// A pixel is loosened fully where some albedo channel spans at least this much over the
+/// second pass's window ([`albedo_spread`]), in proportion below it, and not at all where
+/// the albedo is flat: only an albedo edge can guard what the looser colour term lets in.
+/// With a constant albedo (a pass that carries nothing) the loosening everywhere cost up to
+/// 1.9 dB against no passes at all; gated, a constant albedo scores −0.06 to +0.12 dB
+/// against no passes. On the fixtures the gate costs up to 0.3 dB at 2 spp (their flat walls gained
+/// from the loosening) and up to 0.2 dB at 8 spp.
+const LOOSEN_SPREAD: f32 = 0.1;
+
+/// Divides the passes' `1 / (σ_I · level)` by a pixel's σ_I multiplier `mₚ = 1 + (m − 1) ·
+/// min(1, spread / LOOSEN_SPREAD)`, `m` that of a frame of median noise level `noise`
+/// ([`LOOSEN_START`]) and `spread` the pixel's [`albedo_spread`] ([`LOOSEN_SPREAD`]), but
+/// never loosens a pixel's level past [`LOOSEN_CAP`]` · mₚ · noise`: a level well above the
+/// frame's median is raised by structure the albedo does not guard (a small light or
+/// highlight on a surface of one albedo raises all four second differences around it), and
+/// loosening it there spread a 2×2 light into its surroundings (a quarter to a third of its
+/// energy at 2 spp). So the level becomes `max(level, min(mₚ · level, LOOSEN_CAP · mₚ ·
+/// noise))`.
+pub(crate) fn loosen(inv_sigma: &mut [f32], noise: f32, sigma_i: f32, spread: &[f32]) {
     let m = (1.0 + LOOSEN_SLOPE * (noise - LOOSEN_START)).clamp(1.0, LOOSEN_MAX);
-    let inv = 1.0 / m;
-    // 1 / (σ_I · the largest level loosening may reach)
-    let at_cap = 1.0 / (sigma_i * LOOSEN_CAP * m * noise);
-    inv_sigma
-        .iter_mut()
-        .for_each(|v| *v = v.min((*v * inv).max(at_cap)));
+    inv_sigma.par_iter_mut().zip(spread).for_each(|(v, s)| {
+        // the multiplier where the albedo varies by LOOSEN_SPREAD or more, 1 where flat
+        let mp = 1.0 + (m - 1.0) * (s / LOOSEN_SPREAD).min(1.0);
+        // 1 / (σ_I · the largest level loosening may reach)
+        let at_cap = 1.0 / (sigma_i * LOOSEN_CAP * mp * noise);
+        *v = v.min((*v / mp).max(at_cap));
+    });
+}
+
+/// Per pixel, the largest range (max − min) of any albedo channel, each held to [0, 1]
+/// (NaN to 0), over the `(2r + 1)²` window around it (cut at the image's border).
+pub(crate) fn albedo_spread(
+    albedo: &[Vec<f32>],
+    width: usize,
+    height: usize,
+    r: usize,
+) -> Vec<f32> {
+    let clamp = |v: f32| if v >= 0.0 { v.min(1.0) } else { 0.0 };
+    let mut out = vec![0f32; width * height];
+    if out.is_empty() {
+        return out;
+    }
+    let mut lo = vec![0f32; width * height];
+    let mut hi = vec![0f32; width * height];
+    for a in albedo {
+        // along the rows: min and max over [x − r, x + r], as shifted slices
+        lo.par_chunks_mut(width)
+            .zip(hi.par_chunks_mut(width))
+            .zip(a.par_chunks(width))
+            .for_each(|((lo, hi), row)| {
+                let row: Vec<f32> = row.iter().map(|&v| clamp(v)).collect();
+                lo.copy_from_slice(&row);
+                hi.copy_from_slice(&row);
+                for k in 1..=r.min(width.saturating_sub(1)) {
+                    // the sample k to the right, then the one k to the left
+                    for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(&row[k..]) {
+                        *l = l.min(v);
+                        *h = h.max(v);
+                    }
+                    for ((l, h), &v) in lo[k..].iter_mut().zip(&mut hi[k..]).zip(&row) {
+                        *l = l.min(v);
+                        *h = h.max(v);
+                    }
+                }
+            });
+        // down the columns: the same over [y − r, y + r], a row at a time
+        out.par_chunks_mut(width).enumerate().for_each(|(y, o)| {
+            let (s, e) = (y.saturating_sub(r), (y + r + 1).min(height));
+            let (mut mn, mut mx) = (
+                lo[s * width..(s + 1) * width].to_vec(),
+                hi[s * width..(s + 1) * width].to_vec(),
+            );
+            for yy in s + 1..e {
+                let (l, h) = (
+                    &lo[yy * width..(yy + 1) * width],
+                    &hi[yy * width..(yy + 1) * width],
+                );
+                for x in 0..width {
+                    mn[x] = mn[x].min(l[x]);
+                    mx[x] = mx[x].max(h[x]);
+                }
+            }
+            for x in 0..width {
+                o[x] = o[x].max(mx[x] - mn[x]);
+            }
+        });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::default::testing::planes;
+
+    #[test]
+    fn albedo_spread_is_the_windows_largest_channel_range() {
+        let (width, height, r) = (23, 17, 3);
+        let mut albedo = planes(width, height, 3, 5);
+        albedo[1][40] = f32::NAN;
+        albedo[2][100] = 7.0;
+        albedo[0][7] = -1.0;
+        let spread = albedo_spread(&albedo, width, height, r);
+        let clamp = |v: f32| if v >= 0.0 { v.min(1.0) } else { 0.0 };
+        for y in 0..height {
+            for x in 0..width {
+                let mut best = 0f32;
+                for a in &albedo {
+                    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                    for yy in y.saturating_sub(r)..(y + r + 1).min(height) {
+                        for xx in x.saturating_sub(r)..(x + r + 1).min(width) {
+                            let v = clamp(a[yy * width + xx]);
+                            lo = lo.min(v);
+                            hi = hi.max(v);
+                        }
+                    }
+                    best = best.max(hi - lo);
+                }
+                assert_eq!(
+                    spread[y * width + x].to_bits(),
+                    best.to_bits(),
+                    "({x}, {y})"
+                );
+            }
+        }
+        assert!(
+            albedo_spread(&[vec![0.5; 6], vec![0.5; 6], vec![0.5; 6]], 3, 2, 4)
+                .iter()
+                .all(|&s| s == 0.0)
+        );
+    }
 }

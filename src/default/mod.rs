@@ -71,8 +71,10 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
         Features::none()
     } else {
         let noise = features::median_noise(&inv_sigma, p.sigma_i as f32);
-        if guides.albedo.is_some() {
-            features::loosen(&mut inv_sigma, noise, p.sigma_i as f32);
+        if let Some(albedo) = &guides.albedo {
+            // the loosening needs an albedo edge within the window the second pass reads
+            let spread = features::albedo_spread(albedo, w, h, p.max_window / 2);
+            features::loosen(&mut inv_sigma, noise, p.sigma_i as f32, &spread);
         }
         Features::new(guides, (w, h), pad, noise)
     };
