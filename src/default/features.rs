@@ -194,8 +194,8 @@ const LOOSEN_CAP: f32 = 1.5;
 /// the albedo is flat: only an albedo edge can guard what the looser colour term lets in.
 /// With a constant albedo (a pass that carries nothing) the loosening everywhere cost up to
 /// 1.9 dB against no passes at all; gated, a constant albedo scores −0.06 to +0.12 dB
-/// against no passes. On the fixtures the gate costs up to 0.3 dB at 2 spp (their flat walls gained
-/// from the loosening) and up to 0.2 dB at 8 spp.
+/// against no passes. On the fixtures the gate costs up to 0.3 dB at 2 spp (their flat
+/// walls gained from the loosening) and up to 0.2 dB at 8 spp.
 const LOOSEN_SPREAD: f32 = 0.1;
 
 /// Divides the passes' `1 / (σ_I · level)` by a pixel's σ_I multiplier `mₚ = 1 + (m − 1) ·
