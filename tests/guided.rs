@@ -234,31 +234,34 @@ fn guided_output_is_the_same_for_every_thread_count() {
     }
 }
 
-/// Normals alone (no albedo) do not guard texture: they must not cost what the looser
-/// colour term would (measured: −0.11 to +0.16 dB, against up to −0.9 dB with it).
-#[test]
-fn normals_alone_cost_nothing() {
+/// Asserts that the passes `make` builds from a fixture frame's own (and its pixel count)
+/// cost less than 0.2 dB against no passes, in both fixtures at 2, 8 and 32 spp.
+fn costs_nothing(what: &str, make: impl Fn(Guides, usize) -> Guides) {
     for scene in ["checker_aov", "room"] {
         let (reference, _) = frame(scene, &format!("{scene}_ref.exr"));
         for spp in [2, 8, 32] {
             let (image, guides) = frame(scene, &format!("{scene}_{spp:04}spp.exr"));
-            let normals = Guides {
-                albedo: None,
-                normal: guides.normal,
-            };
+            let made = make(guides, image.width * image.height);
             let psnr = |g: &Guides| {
                 let out = awam::denoise_guided(&image, g, &Params::DEFAULT).unwrap();
                 score(&out.image, Storage::ExrHalf, &reference, Storage::ExrHalf)
                     .unwrap()
                     .psnr
             };
-            let change = psnr(&normals) - psnr(&Guides::NONE);
-            assert!(
-                change > -0.2,
-                "{scene} {spp} spp: normals alone {change:+.2} dB"
-            );
+            let change = psnr(&made) - psnr(&Guides::NONE);
+            assert!(change > -0.2, "{scene} {spp} spp: {what} {change:+.2} dB");
         }
     }
+}
+
+/// Normals alone (no albedo) do not guard texture: they must not cost what the looser
+/// colour term would (measured: −0.11 to +0.16 dB, against up to −0.9 dB with it).
+#[test]
+fn normals_alone_cost_nothing() {
+    costs_nothing("normals alone", |guides, _| Guides {
+        albedo: None,
+        normal: guides.normal,
+    });
 }
 
 /// An albedo that carries nothing (one value everywhere, as a broken pass or a renderer
@@ -267,28 +270,10 @@ fn normals_alone_cost_nothing() {
 /// loosening was gated by the albedo's spread, up to −1.9 dB).
 #[test]
 fn a_constant_albedo_costs_nothing() {
-    for scene in ["checker_aov", "room"] {
-        let (reference, _) = frame(scene, &format!("{scene}_ref.exr"));
-        for spp in [2, 8, 32] {
-            let (image, guides) = frame(scene, &format!("{scene}_{spp:04}spp.exr"));
-            let n = image.width * image.height;
-            let flat = Guides {
-                albedo: Some(vec![vec![0.5; n]; 3]),
-                normal: guides.normal,
-            };
-            let psnr = |g: &Guides| {
-                let out = awam::denoise_guided(&image, g, &Params::DEFAULT).unwrap();
-                score(&out.image, Storage::ExrHalf, &reference, Storage::ExrHalf)
-                    .unwrap()
-                    .psnr
-            };
-            let change = psnr(&flat) - psnr(&Guides::NONE);
-            assert!(
-                change > -0.2,
-                "{scene} {spp} spp: a constant albedo {change:+.2} dB"
-            );
-        }
-    }
+    costs_nothing("a constant albedo", |guides, n| Guides {
+        albedo: Some(vec![vec![0.5; n]; 3]),
+        normal: guides.normal,
+    });
 }
 
 /// With passes, as without, one bright sample changes nothing outside its neighbourhood:
