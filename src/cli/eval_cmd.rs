@@ -277,6 +277,16 @@ fn score_table(rows: &[Row]) -> String {
     s
 }
 
+/// A table's header line: the input and spp columns, then one right-aligned column of
+/// `col` characters per method name.
+fn header(s: &mut String, width: usize, names: &[String], col: usize) {
+    let _ = write!(s, "{:width$}  {:>5}", "input", "spp");
+    for n in names {
+        let _ = write!(s, "  {n:>col$}");
+    }
+    s.push('\n');
+}
+
 fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
     let width = name_width(rows);
     let names: Vec<String> = rows[0].cells.iter().map(|c| c.method.clone()).collect();
@@ -289,11 +299,7 @@ fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
             ""
         }
     );
-    let _ = write!(s, "{:width$}  {:>5}", "input", "spp");
-    for n in &names {
-        let _ = write!(s, "  {n:>15}");
-    }
-    s.push('\n');
+    header(&mut s, width, &names, 15);
     for r in rows {
         s.push_str(&row_label(r, width));
         let best = r
@@ -323,11 +329,7 @@ fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
         "low-frequency residual (RMS of the 0-255 error after a {b}x{b} box blur; lower is better)",
         b = crate::eval::metrics::LOWFREQ_BOX
     );
-    let _ = write!(s, "{:width$}  {:>5}", "input", "spp");
-    for n in &names {
-        let _ = write!(s, "  {n:>10}");
-    }
-    s.push('\n');
+    header(&mut s, width, &names, 10);
     for r in rows {
         s.push_str(&row_label(r, width));
         for c in &r.cells {
@@ -336,11 +338,7 @@ fn comparison_table(rows: &[Row], reference: &Path, tune: bool) -> String {
         s.push('\n');
     }
     s.push_str("\nseconds per frame\n");
-    let _ = write!(s, "{:width$}  {:>5}", "input", "spp");
-    for n in names.iter().skip(1) {
-        let _ = write!(s, "  {n:>10}");
-    }
-    s.push('\n');
+    header(&mut s, width, &names[1..], 10);
     for r in rows {
         s.push_str(&row_label(r, width));
         for c in r.cells.iter().skip(1) {

@@ -84,12 +84,11 @@ impl Features {
             let scale = (ALBEDO_PER_NOISE * noise).clamp(ALBEDO_MIN, ALBEDO_MAX);
             albedo_scale = Some(scale);
             let inv = 1.0 / scale;
-            planes.extend(albedo.iter().map(|p| {
-                Padded::map(p, width, height, pad, |v| {
-                    // NaN to 0, the rest held to [0, 1]
-                    inv * if v >= 0.0 { v.min(1.0) } else { 0.0 }
-                })
-            }));
+            planes.extend(
+                albedo
+                    .iter()
+                    .map(|p| Padded::map(p, width, height, pad, |v| inv * unit_albedo(v))),
+            );
         }
         if let Some(normal) = &guides.normal {
             planes.extend(unit_normals(
@@ -117,6 +116,15 @@ impl Features {
             ridge: REGRESSION_RIDGE / (scale * scale),
             blend: (BLEND_SLOPE * (self.noise - BLEND_START)).clamp(0.0, BLEND_MAX),
         })
+    }
+}
+
+/// An albedo sample as the passes read it: NaN to 0, the rest held to [0, 1].
+fn unit_albedo(v: f32) -> f32 {
+    if v >= 0.0 {
+        v.min(1.0)
+    } else {
+        0.0
     }
 }
 
@@ -226,7 +234,6 @@ pub(crate) fn albedo_spread(
     height: usize,
     r: usize,
 ) -> Vec<f32> {
-    let clamp = |v: f32| if v >= 0.0 { v.min(1.0) } else { 0.0 };
     let mut out = vec![0f32; width * height];
     if out.is_empty() {
         return out;
@@ -239,7 +246,7 @@ pub(crate) fn albedo_spread(
             .zip(hi.par_chunks_mut(width))
             .zip(a.par_chunks(width))
             .for_each(|((lo, hi), row)| {
-                let row: Vec<f32> = row.iter().map(|&v| clamp(v)).collect();
+                let row: Vec<f32> = row.iter().map(|&v| unit_albedo(v)).collect();
                 lo.copy_from_slice(&row);
                 hi.copy_from_slice(&row);
                 for k in 1..=r.min(width.saturating_sub(1)) {
@@ -292,7 +299,6 @@ mod tests {
         albedo[2][100] = 7.0;
         albedo[0][7] = -1.0;
         let spread = albedo_spread(&albedo, width, height, r);
-        let clamp = |v: f32| if v >= 0.0 { v.min(1.0) } else { 0.0 };
         for y in 0..height {
             for x in 0..width {
                 let mut best = 0f32;
@@ -300,7 +306,7 @@ mod tests {
                     let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
                     for yy in y.saturating_sub(r)..(y + r + 1).min(height) {
                         for xx in x.saturating_sub(r)..(x + r + 1).min(width) {
-                            let v = clamp(a[yy * width + xx]);
+                            let v = unit_albedo(a[yy * width + xx]);
                             lo = lo.min(v);
                             hi = hi.max(v);
                         }

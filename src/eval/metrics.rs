@@ -199,9 +199,9 @@ pub fn lowfreq_residual(a: &[Vec<f64>], b: &[Vec<f64>], width: usize, height: us
         // the error, then its box sums along rows, then along columns, in a fixed order
         let e: Vec<f64> = pa.iter().zip(pb).map(|(x, y)| x - y).collect();
         let mut rows = vec![0.0; width * height];
+        let mut prefix = vec![0.0; width.max(height) + 1];
         for y in 0..height {
             let line = &e[y * width..(y + 1) * width];
-            let mut prefix = vec![0.0; width + 1];
             for x in 0..width {
                 prefix[x + 1] = prefix[x] + line[x];
             }
@@ -210,7 +210,6 @@ pub fn lowfreq_residual(a: &[Vec<f64>], b: &[Vec<f64>], width: usize, height: us
                 rows[y * width + x] = (prefix[hi] - prefix[lo]) / (hi - lo) as f64;
             }
         }
-        let mut prefix = vec![0.0; height + 1];
         for x in 0..width {
             for y in 0..height {
                 prefix[y + 1] = prefix[y] + rows[y * width + x];
