@@ -199,12 +199,19 @@ fn a_stop_signal_leaves_complete_frames_only_and_exits_128_plus_its_number() {
     {
         let out = d.path().join(format!("out{trial}"));
         let child = Command::new(env!("CARGO_BIN_EXE_awam"))
-            .args(["denoise", "--threads", "2", "--mask", "{stem}_m.png"])
+            .args([
+                "denoise",
+                "--threads",
+                "2",
+                "--mask",
+                "{stem}_m.png",
+                "--json",
+            ])
             .arg(&pattern)
             .arg("--out-dir")
             .arg(&out)
             .stdin(Stdio::null())
-            .stdout(Stdio::null())
+            .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
@@ -224,6 +231,35 @@ fn a_stop_signal_leaves_complete_frames_only_and_exits_128_plus_its_number() {
         }
         assert_eq!(o.status.code(), Some(code), "SIG{signal}: {err}");
         stopped += 1;
+        // what was done is recorded: a record per finished frame and per stopped one, and
+        // a line whose counts agree with them
+        let records = String::from_utf8_lossy(&o.stdout);
+        let count = |s: &str| records.matches(&format!("\"status\": \"{s}\"")).count();
+        let why = match signal {
+            "TERM" => "terminated (SIGTERM)",
+            "INT" => "interrupted",
+            _ => "hung up (SIGHUP)",
+        };
+        let line = format!(
+            "awam: {why}: 24 frames: {} done, 0 skipped, 0 failed, {} stopped, ",
+            count("done"),
+            count("stopped")
+        );
+        assert!(err.contains(&line), "{line}\n{err}\n{records}");
+        assert_eq!(records.lines().count(), count("done") + count("stopped"));
+        for r in records
+            .lines()
+            .filter(|r| r.contains("\"status\": \"done\""))
+        {
+            let output = r
+                .split("\"output\": \"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap();
+            io::read(Path::new(output), u64::MAX).unwrap();
+        }
         if out.exists() {
             assert_eq!(temp_files(&out), Vec::<String>::new(), "SIG{signal}");
             for e in fs::read_dir(&out).unwrap() {

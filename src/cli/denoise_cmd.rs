@@ -17,7 +17,7 @@ use std::collections::HashMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Frames at least this large are processed one at a time (each row-parallel).
@@ -48,6 +48,8 @@ enum Status {
     },
     Skipped,
     Failed(String),
+    /// Ended by a stop signal before its output was written (its partial files removed).
+    Stopped(String),
 }
 
 fn templated(value: &str, many: bool) -> bool {
@@ -406,10 +408,16 @@ fn run_job(
 
 /// The JSON record of one frame.
 fn record(job: &Job, status: &Status) -> String {
+    record_of(&job.item.input, &job.output, status)
+}
+
+/// The JSON record of the frame from `input` to `output`.
+fn record_of(input: &Path, output: &Path, status: &Status) -> String {
     let (kind, error) = match status {
         Status::Done { .. } => ("done", "null".to_string()),
         Status::Skipped => ("skipped", "null".to_string()),
         Status::Failed(e) => ("failed", json_str(e)),
+        Status::Stopped(e) => ("stopped", json_str(e)),
     };
     let fields: [String; 10] = match status {
         Status::Done {
@@ -440,8 +448,8 @@ fn record(job: &Job, status: &Status) -> String {
     let notes = format!("[{}]", notes.join(", "));
     format!(
         "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"passes\": {passes}, \"albedo_clamped\": {clamped}, \"seconds\": {secs}, \"memory_estimate\": {memory}, \"notes\": {notes}, \"status\": \"{kind}\", \"error\": {error}}}",
-        json_str(&job.item.input.display().to_string()),
-        json_str(&job.output.display().to_string())
+        json_str(&input.display().to_string()),
+        json_str(&output.display().to_string())
     )
 }
 
@@ -464,6 +472,7 @@ fn line(job: &Job, status: &Status, method: &Method) -> String {
         }
         Status::Skipped => format!("awam: {input}: skipped, {output} is complete"),
         Status::Failed(e) => format!("awam: error: {e}"),
+        Status::Stopped(e) => format!("awam: {input}: {e}"),
     };
     if let Status::Done {
         notes,
@@ -488,6 +497,59 @@ fn line(job: &Job, status: &Status, method: &Method) -> String {
     text
 }
 
+/// Where each frame of the batch is, for the report a stop signal makes.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Waiting,
+    Running,
+    Done,
+    Skipped,
+    Failed,
+}
+
+/// The frames' phases and what a stop signal prints about them. Records and phases change
+/// under one lock, so a stop never reports a frame twice or leaves one out.
+struct Progress {
+    phases: Mutex<Vec<Phase>>,
+    /// Input and output of each frame.
+    names: Vec<(PathBuf, PathBuf)>,
+    json: bool,
+}
+
+impl Progress {
+    /// On a stop signal (the temporary files already removed): a `stopped` record for each
+    /// frame that was running (with `--json`) and a line saying what was done.
+    fn stopped(&self, why: &str) {
+        let phases = self.phases.lock().unwrap_or_else(|e| e.into_inner());
+        let reason = format!("{why} before the frame was finished; its partial files were removed");
+        let mut out = std::io::stdout().lock();
+        for (phase, (input, output)) in phases.iter().zip(&self.names) {
+            if *phase == Phase::Running && self.json {
+                let _ = writeln!(
+                    out,
+                    "{}",
+                    record_of(input, output, &Status::Stopped(reason.clone()))
+                );
+            }
+        }
+        let _ = out.flush();
+        let count = |p: Phase| phases.iter().filter(|&&q| q == p).count();
+        if phases.len() == 1 {
+            eprintln!("awam: {why}; no partial file is left");
+        } else {
+            eprintln!(
+                "awam: {why}: {} frames: {} done, {} skipped, {} failed, {} stopped, {} not started; no partial file is left (rerun with --skip-existing to finish)",
+                phases.len(),
+                count(Phase::Done),
+                count(Phase::Skipped),
+                count(Phase::Failed),
+                count(Phase::Running),
+                count(Phase::Waiting)
+            );
+        }
+    }
+}
+
 /// Output of progress and records, from whichever thread finishes a frame.
 struct Reporter {
     bar: Option<indicatif::ProgressBar>,
@@ -495,15 +557,31 @@ struct Reporter {
     quiet: bool,
     /// A single frame's outcome is the command's: printed by the caller.
     single: bool,
-    lock: Mutex<()>,
+    progress: Arc<Progress>,
 }
 
 impl Reporter {
-    fn frame(&self, job: &Job, status: &Status, method: &Method) {
+    fn start(&self, index: usize) {
+        self.progress
+            .phases
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())[index] = Phase::Running;
+    }
+
+    fn frame(&self, index: usize, job: &Job, status: &Status, method: &Method) {
+        let mut phases = self
+            .progress
+            .phases
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        phases[index] = match status {
+            Status::Done { .. } => Phase::Done,
+            Status::Skipped => Phase::Skipped,
+            Status::Failed(_) | Status::Stopped(_) => Phase::Failed,
+        };
         if self.single {
             return;
         }
-        let _guard = self.lock.lock().unwrap_or_else(|e| e.into_inner());
         if self.json {
             let mut out = std::io::stdout().lock();
             let _ = writeln!(out, "{}", record(job, status));
@@ -566,12 +644,22 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
             }
             b
         });
+    let progress = Arc::new(Progress {
+        phases: Mutex::new(vec![Phase::Waiting; jobs.len()]),
+        names: jobs
+            .iter()
+            .map(|j| (j.item.input.clone(), j.output.clone()))
+            .collect(),
+        json: args.json,
+    });
+    let on_stop = Arc::clone(&progress);
+    super::signals::on_stop(move |why| on_stop.stopped(why));
     let reporter = Reporter {
         bar,
         json: args.json,
         quiet: args.quiet,
         single,
-        lock: Mutex::new(()),
+        progress,
     };
     // Frames start in order while what they need fits in the memory limit (small ones
     // several at a time, each large one alone); a frame that can never fit fails alone.
@@ -583,7 +671,7 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     };
     let slots: Vec<Mutex<Option<Status>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
     rayon::in_place_scope(|scope| {
-        for (job, slot) in jobs.iter().zip(&slots) {
+        for (index, (job, slot)) in jobs.iter().zip(&slots).enumerate() {
             let need = frame_need(job, &method, args).and_then(|(need, pixels)| {
                 if need > max_memory {
                     Err(anyhow::anyhow!(
@@ -607,7 +695,7 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
                     } else {
                         Status::Failed(format!("{e:#}"))
                     };
-                    reporter.frame(job, &status, &method);
+                    reporter.frame(index, job, &status, &method);
                     *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);
                     continue;
                 }
@@ -615,9 +703,10 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
             let grant = budget.acquire(need, pixels >= LARGE_FRAME as u64);
             let (budget, reporter, method, limits) = (&budget, &reporter, &method, &limits);
             scope.spawn(move |_| {
+                reporter.start(index);
                 let status = run_job(job, method, args, limits, need);
                 budget.release(grant);
-                reporter.frame(job, &status, method);
+                reporter.frame(index, job, &status, method);
                 *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);
             });
         }
