@@ -56,8 +56,24 @@ impl Isa {
         }
     }
 
+    /// Pixels handled together at this level.
+    pub(crate) fn lanes(self) -> usize {
+        match self {
+            Isa::Base => BASE_LANES,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => AVX2_LANES,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => AVX512_LANES,
+        }
+    }
+
+    /// Every level this build has kernels for, narrowest first.
+    pub(crate) fn known() -> &'static [Isa] {
+        Isa::KNOWN
+    }
+
     /// Whether this CPU runs the level.
-    fn supported(self) -> bool {
+    pub(crate) fn supported(self) -> bool {
         match self {
             Isa::Base => true,
             #[cfg(target_arch = "x86_64")]

@@ -409,3 +409,105 @@ fn help_shows_every_parameter_and_its_default() {
         "{text}"
     );
 }
+
+#[test]
+fn version_names_the_kernels_instruction_set() {
+    let o = awam(&[&"-V"]);
+    expect_code(&o, 0);
+    let short = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        short.starts_with(&format!("awam {} (", env!("CARGO_PKG_VERSION"))),
+        "{short}"
+    );
+    assert_eq!(short.lines().count(), 1, "{short}");
+    let long = String::from_utf8_lossy(&awam(&[&"--version"]).stdout).into_owned();
+    for line in [
+        "filtering kernel: ",
+        "kernels in this build: base (",
+        "this CPU runs: base (",
+        "target: ",
+    ] {
+        assert!(long.contains(line), "{line}: {long}");
+    }
+    // the cap is seen, and names the kernel that runs
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
+        .arg("--version")
+        .env("AWAM_MAX_ISA", "base")
+        .output()
+        .unwrap();
+    let capped = String::from_utf8_lossy(&o.stdout);
+    assert!(capped.contains("filtering kernel: base ("), "{capped}");
+    assert!(capped.contains("AWAM_MAX_ISA=base"), "{capped}");
+}
+
+#[test]
+fn completions_and_man_pages_cover_every_command() {
+    let bash = awam(&[&"completions", &"bash"]);
+    expect_code(&bash, 0);
+    let script = String::from_utf8_lossy(&bash.stdout).into_owned();
+    for word in [
+        "denoise",
+        "report",
+        "--skip-existing",
+        "--albedo",
+        "--frames",
+    ] {
+        assert!(script.contains(word), "bash completion lacks {word}");
+    }
+    let d = tempfile::tempdir().unwrap();
+    let file = d.path().join("awam.bash");
+    std::fs::write(&file, &script).unwrap();
+    let syntax = std::process::Command::new("bash")
+        .arg("-n")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        syntax.status.success(),
+        "{}",
+        String::from_utf8_lossy(&syntax.stderr)
+    );
+    for shell in ["zsh", "fish", "elvish", "powershell"] {
+        let o = awam(&[&"completions", &shell]);
+        expect_code(&o, 0);
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("skip-existing"),
+            "{shell}"
+        );
+    }
+    expect_code(&awam(&[&"completions", &"tcsh"]), 2);
+
+    let page = awam(&[&"man"]);
+    expect_code(&page, 0);
+    let roff = String::from_utf8_lossy(&page.stdout).into_owned();
+    assert!(
+        roff.contains(&format!(
+            ".TH awam 1  \"awam {}\"",
+            env!("CARGO_PKG_VERSION")
+        )),
+        "{}",
+        &roff[..200.min(roff.len())]
+    );
+    let pages = d.path().join("man");
+    expect_code(&awam(&[&"man", &"--dir", &pages]), 0);
+    let mut names = common::listing(&pages);
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "awam-completions.1",
+            "awam-denoise.1",
+            "awam-diff.1",
+            "awam-eval.1",
+            "awam-info.1",
+            "awam-man.1",
+            "awam-report.1",
+            "awam.1"
+        ]
+    );
+    let denoise = std::fs::read_to_string(pages.join("awam-denoise.1")).unwrap();
+    assert!(
+        denoise.contains("skip\\-existing"),
+        "the denoise page has its flags"
+    );
+}

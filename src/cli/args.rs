@@ -35,6 +35,57 @@ pub enum Command {
     /// their sample types, size and compression, which group is the beauty and which render
     /// passes --aux auto would use. Reads headers only.
     Info(InfoArgs),
+    /// Gather the --json records of batch runs (one file per farm task, say) into one
+    /// report for the shot: frames done, skipped, failed or stopped, the failures with
+    /// their reasons, time per frame, and the frames whose noise or fireflies stand out.
+    Report(ReportArgs),
+    /// Print a shell completion script for bash, zsh, fish, elvish or powershell.
+    Completions(CompletionsArgs),
+    /// Write the manual pages (roff), made from these same definitions: awam.1 to stdout,
+    /// or one page per command into --dir.
+    Man(ManArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ReportArgs {
+    /// JSON-lines files of `awam denoise --json` records, or quoted wildcards
+    /// ('logs/*.jsonl'); '-' reads stdin.
+    #[arg(required = true, value_name = "LOG")]
+    pub logs: Vec<PathBuf>,
+    /// Print the report as one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Every frame in this list is expected (as `denoise --frames`: 1001-1100, 1001-1100x2,
+    /// 1001,1005): one with no record is reported missing.
+    #[arg(long, value_name = "LIST")]
+    pub frames: Option<String>,
+    /// A frame stands out when its noisy share or firefly count is this many robust
+    /// spreads (median absolute deviations) from the shot's median.
+    #[arg(long, value_name = "K", default_value_t = 5.0, value_parser = parse_spread)]
+    pub outlier_k: f64,
+}
+
+/// `--outlier-k`: finite, above 0.
+fn parse_spread(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(k) if k.is_finite() && k > 0.0 => Ok(k),
+        _ => Err(format!("'{text}' is not a number above 0")),
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct CompletionsArgs {
+    /// The shell. For bash: `awam completions bash > ~/.local/share/bash-completion/completions/awam`.
+    #[arg(value_enum)]
+    pub shell: clap_complete::Shell,
+}
+
+#[derive(Args, Debug)]
+pub struct ManArgs {
+    /// Write awam.1 and one page per command (awam-denoise.1, ...) into this folder
+    /// (created if needed) instead of awam.1 to stdout.
+    #[arg(long, value_name = "DIR")]
+    pub dir: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -485,7 +536,7 @@ pub(crate) fn preset_table() -> String {
     format!(
         "Parameters not given on the command line come from the preset:\n{}{}\
          Exit codes: 0 done, 1 a file could not be read or written (in a batch: some frame failed), \
-         2 usage error, 130 interrupted.",
+         2 usage error, 129/130/143 stopped by SIGHUP/SIGINT/SIGTERM (no partial file is left).",
         row("default", &Params::DEFAULT),
         row("paper", &Params::PAPER)
     )
@@ -494,7 +545,10 @@ pub(crate) fn preset_table() -> String {
 /// The clap command with the help texts that are computed at run time.
 pub(crate) fn command() -> clap::Command {
     use clap::CommandFactory;
-    Cli::command().mut_subcommand("denoise", |c| c.after_help(preset_table()))
+    Cli::command()
+        .version(super::version::short())
+        .long_version(super::version::long())
+        .mut_subcommand("denoise", |c| c.after_help(preset_table()))
 }
 
 /// Parses a memory size: a byte count, or a number with K, M, G or T (powers of 1024;

@@ -1,6 +1,6 @@
 //! The command line: the only code that knows argv. `args` turns the flags into the
 //! library's types once; one file per command runs it (`denoise_cmd`, `eval_cmd`,
-//! `diff_cmd`, `info_cmd`; `passes` reads the render-pass flags); errors become exit codes (`exit`). Not part of the library's API: public
+//! `diff_cmd`, `info_cmd`, `report_cmd`, `completions_cmd` (also `man`); `version` makes `--version`; `passes` reads the render-pass flags); errors become exit codes (`exit`). Not part of the library's API: public
 //! only for the binary (and `batch` for the fuzz targets).
 //!
 //! Exit codes: 0 success, 1 a file could not be read or written, 2 usage error (bad flag
@@ -8,6 +8,7 @@
 
 mod args;
 pub mod batch;
+mod completions_cmd;
 mod denoise_cmd;
 mod diff_cmd;
 mod eval_cmd;
@@ -16,8 +17,10 @@ mod files;
 mod info_cmd;
 mod json;
 mod passes;
+mod report_cmd;
 mod resources;
 mod signals;
+mod version;
 
 use args::{Cli, Command};
 use std::process::ExitCode;
@@ -46,5 +49,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Diff(args) => diff_cmd::run(&args),
         Command::Info(args) => info_cmd::run(&args),
+        Command::Report(args) => report_cmd::run(&args),
+        Command::Completions(args) => completions_cmd::completions(&args),
+        Command::Man(args) => completions_cmd::man(&args),
     }
 }
