@@ -23,7 +23,7 @@ cluster_start() {
   export SLURM_CONF="$CLUSTER_DIR/slurm.conf"
   cat >"$SLURM_CONF" <<CONF
 ClusterName=awamtest
-SlurmctldHost=$host
+SlurmctldHost=$host(127.0.0.1)
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
@@ -47,7 +47,7 @@ JobRequeue=1
 KillWait=10
 SchedulerType=sched/builtin
 SchedulerParameters=sched_interval=1
-NodeName=$host CPUs=2 State=UNKNOWN
+NodeName=$host NodeAddr=127.0.0.1 CPUs=2 State=UNKNOWN
 PartitionName=test Nodes=$host Default=YES MaxTime=INFINITE State=UP
 CONF
   slurmctld -f "$SLURM_CONF"
