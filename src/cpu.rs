@@ -56,7 +56,8 @@ impl Isa {
         }
     }
 
-    /// Pixels handled together at this level.
+    /// Pixels handled together at this level (for `--version`).
+    #[cfg(feature = "cli")]
     pub(crate) fn lanes(self) -> usize {
         match self {
             Isa::Base => BASE_LANES,
@@ -67,7 +68,8 @@ impl Isa {
         }
     }
 
-    /// Every level this build has kernels for, narrowest first.
+    /// Every level this build has kernels for, narrowest first (for `--version`).
+    #[cfg(feature = "cli")]
     pub(crate) fn known() -> &'static [Isa] {
         Isa::KNOWN
     }
