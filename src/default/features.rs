@@ -293,11 +293,25 @@ mod tests {
 
     #[test]
     fn albedo_spread_is_the_windows_largest_channel_range() {
-        let (width, height, r) = (23, 17, 3);
-        let mut albedo = planes(width, height, 3, 5);
-        albedo[1][40] = f32::NAN;
-        albedo[2][100] = 7.0;
-        albedo[0][7] = -1.0;
+        // several window sizes, and frames narrower and shorter than the window
+        for (width, height, r) in [
+            (23, 17, 3),
+            (23, 17, 4),
+            (5, 3, 4),
+            (1, 9, 2),
+            (40, 2, 0),
+            (17, 11, 6),
+        ] {
+            spread_matches_its_twin(width, height, r);
+        }
+    }
+
+    fn spread_matches_its_twin(width: usize, height: usize, r: usize) {
+        let mut albedo = planes(width, height, 3, 5 + r as u64);
+        let n = width * height;
+        albedo[1][40 % n] = f32::NAN;
+        albedo[2][100 % n] = 7.0;
+        albedo[0][7 % n] = -1.0;
         let spread = albedo_spread(&albedo, width, height, r);
         for y in 0..height {
             for x in 0..width {
@@ -316,10 +330,14 @@ mod tests {
                 assert_eq!(
                     spread[y * width + x].to_bits(),
                     best.to_bits(),
-                    "({x}, {y})"
+                    "({x}, {y}) of {width}x{height}, r {r}"
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_constant_albedo_has_no_spread() {
         assert!(
             albedo_spread(&[vec![0.5; 6], vec![0.5; 6], vec![0.5; 6]], 3, 2, 4)
                 .iter()
