@@ -59,8 +59,8 @@ pub struct ReportArgs {
     /// 1001,1005): one with no record is reported missing.
     #[arg(long, value_name = "LIST")]
     pub frames: Option<String>,
-    /// A frame stands out when its noisy share or firefly count is this many robust
-    /// spreads (median absolute deviations) from the shot's median.
+    /// A frame stands out when its noisy share or firefly count lies more than this many
+    /// robust spreads (1.4826 × the median absolute deviation) from the shot's median.
     #[arg(long, value_name = "K", default_value_t = 5.0, value_parser = parse_spread)]
     pub outlier_k: f64,
 }

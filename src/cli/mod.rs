@@ -1,7 +1,9 @@
 //! The command line: the only code that knows argv. `args` turns the flags into the
 //! library's types once; one file per command runs it (`denoise_cmd`, `eval_cmd`,
-//! `diff_cmd`, `info_cmd`, `report_cmd`, `completions_cmd` (also `man`); `version` makes `--version`; `passes` reads the render-pass flags); errors become exit codes (`exit`). Not part of the library's API: public
-//! only for the binary (and `batch` for the fuzz targets).
+//! `diff_cmd`, `info_cmd`, `report_cmd`, and `completions_cmd` for `completions` and
+//! `man`); `passes` reads the render-pass flags, `signals` handles stop signals, `version`
+//! makes `--version`; errors become exit codes (`exit`). Not part of the library's API:
+//! public only for the binary (and `batch` for the fuzz targets).
 //!
 //! Exit codes: 0 success, 1 a file could not be read or written, 2 usage error (bad flag
 //! or parameter, refused before any file is read), 130/143/129 stopped by SIGINT/SIGTERM/SIGHUP.
