@@ -1,11 +1,7 @@
 //! `awam eval` and `awam denoise --method` through the real binary.
 
 mod common;
-use common::{awam, expect_code, fixture};
-
-fn stdout(o: &std::process::Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
+use common::{awam, expect_code, fixture, stdout};
 
 #[test]
 fn scores_inputs_as_they_are() {

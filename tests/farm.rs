@@ -8,7 +8,7 @@
 
 mod common;
 use awam::{io, Image};
-use common::fixture;
+use common::{fixture, listing};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -77,25 +77,10 @@ fn shot(dir: &Path, tiles: usize) {
     }
 }
 
-/// PATH with the tested `awam` first.
-fn path_with_awam() -> String {
-    let bin = Path::new(env!("CARGO_BIN_EXE_awam")).parent().unwrap();
-    format!(
-        "{}:{}",
-        bin.display(),
-        std::env::var("PATH").unwrap_or_default()
-    )
-}
-
-/// `bash -euo pipefail -c script` in `dir`, with awam on the PATH and `env` set.
+/// `script` in `dir` (see [`common::shell`]) with `env` set.
 fn sh(dir: &Path, script: &str, env: &[(&str, String)]) -> Command {
-    let mut c = Command::new("bash");
-    c.args(["-euo", "pipefail", "-c", script])
-        .current_dir(dir)
-        .env("PATH", path_with_awam());
-    for (k, v) in env {
-        c.env(k, v);
-    }
+    let mut c = common::shell(dir, script);
+    c.envs(env.iter().map(|(k, v)| (k, v)));
     c
 }
 
@@ -108,16 +93,6 @@ fn run(dir: &Path, script: &str, env: &[(&str, String)]) -> Output {
         String::from_utf8_lossy(&o.stderr)
     );
     o
-}
-
-/// The names in `dir`, sorted.
-fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
 }
 
 fn names(range: std::ops::RangeInclusive<i64>) -> Vec<String> {
@@ -425,8 +400,9 @@ fn slurm_array_job_survives_a_requeue() {
         report.contains("complete: every frame is done or skipped"),
         "{report}"
     );
+    // task 1's first-run frames count as done: a done run outranks the rerun's skip
     assert!(
-        report.contains("12 done") || report.contains("done, 0 skipped"),
+        report.contains(": 12 done, 0 skipped, 0 failed, 0 stopped, 0 missing"),
         "{report}"
     );
 }

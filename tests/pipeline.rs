@@ -3,7 +3,7 @@
 
 mod common;
 use awam::io;
-use common::{awam, expect_code, fixture, listing};
+use common::{awam, expect_code, fixture, listing, stdout};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -28,10 +28,6 @@ fn frames(dir: &Path, numbers: &[i64], name: impl Fn(i64) -> String) -> Vec<Path
             p
         })
         .collect()
-}
-
-fn stdout(o: &std::process::Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 #[test]
@@ -506,21 +502,7 @@ fn diff_reports_and_enforces_bounds() {
 
 /// Runs a README example with `awam` on the PATH, in `dir`.
 fn sh(dir: &Path, script: &str) -> std::process::Output {
-    let bin = Path::new(env!("CARGO_BIN_EXE_awam"))
-        .parent()
-        .unwrap()
-        .to_path_buf();
-    let path = format!(
-        "{}:{}",
-        bin.display(),
-        std::env::var("PATH").unwrap_or_default()
-    );
-    Command::new("bash")
-        .args(["-euo", "pipefail", "-c", script])
-        .current_dir(dir)
-        .env("PATH", path)
-        .output()
-        .unwrap()
+    common::shell(dir, script).output().unwrap()
 }
 
 /// The examples of the README's "In a pipeline" section, as they are written there.

@@ -2,13 +2,9 @@
 //! real binary, on records written by real `awam denoise --json` runs.
 
 mod common;
-use common::{awam, expect_code, fixture};
+use common::{awam, expect_code, fixture, stdout};
 use std::fs;
 use std::path::Path;
-
-fn stdout(o: &std::process::Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
 
 /// Four shot frames as renders/shot.1001.exr ... 1004, with 1003 missing.
 fn shot(dir: &Path) {

@@ -553,7 +553,6 @@ impl Progress {
 /// Output of progress and records, from whichever thread finishes a frame.
 struct Reporter {
     bar: Option<indicatif::ProgressBar>,
-    json: bool,
     quiet: bool,
     /// A single frame's outcome is the command's: printed by the caller.
     single: bool,
@@ -582,13 +581,13 @@ impl Reporter {
         if self.single {
             return;
         }
-        if self.json {
+        if self.progress.json {
             let mut out = std::io::stdout().lock();
             let _ = writeln!(out, "{}", record(job, status));
             let _ = out.flush();
         }
         let failed = matches!(status, Status::Failed(_));
-        let show = failed || (!self.quiet && !self.json);
+        let show = failed || (!self.quiet && !self.progress.json);
         match &self.bar {
             Some(bar) => {
                 if failed {
@@ -656,7 +655,6 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     super::signals::on_stop(move |why| on_stop.stopped(why));
     let reporter = Reporter {
         bar,
-        json: args.json,
         quiet: args.quiet,
         single,
         progress,

@@ -191,6 +191,20 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
     v
 }
 
+/// `field` of every done frame that records it, with the frame's key.
+fn done_values<'a>(frames: &'a BTreeMap<String, Frame>, field: &str) -> Vec<(&'a String, f64)> {
+    frames
+        .iter()
+        .filter(|(_, f)| f.state == State::Done)
+        .filter_map(|(key, f)| f.number(field).map(|v| (key, v)))
+        .collect()
+}
+
+/// The values of `pairs`, sorted.
+fn values(pairs: &[(&String, f64)]) -> Vec<f64> {
+    sorted(pairs.iter().map(|p| p.1).collect())
+}
+
 /// A frame's value that stands out from the shot's.
 struct Outlier {
     key: String,
@@ -209,18 +223,14 @@ fn outliers(
     floor: f64,
     k: f64,
 ) -> Vec<Outlier> {
-    let values: Vec<(&String, f64)> = frames
-        .iter()
-        .filter(|(_, f)| f.state == State::Done)
-        .filter_map(|(key, f)| f.number(field).map(|v| (key, v)))
-        .collect();
-    if values.len() < 3 {
+    let pairs = done_values(frames, field);
+    if pairs.len() < 3 {
         return Vec::new();
     }
-    let med = median(&sorted(values.iter().map(|v| v.1).collect()));
-    let mad = median(&sorted(values.iter().map(|v| (v.1 - med).abs()).collect()));
+    let med = median(&values(&pairs));
+    let mad = median(&sorted(pairs.iter().map(|v| (v.1 - med).abs()).collect()));
     let spread = (1.4826 * mad).max(0.05 * med.abs()).max(floor);
-    values
+    pairs
         .into_iter()
         .filter(|(_, v)| (v - med).abs() > k * spread)
         .map(|(key, value)| Outlier {
@@ -266,19 +276,9 @@ pub(super) fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
         }
         None => Vec::new(),
     };
-    let seconds = sorted(
-        g.frames
-            .values()
-            .filter(|f| f.state == State::Done)
-            .filter_map(|f| f.number("seconds"))
-            .collect(),
-    );
-    let slowest = g
-        .frames
-        .iter()
-        .filter(|(_, f)| f.state == State::Done)
-        .filter_map(|(k, f)| f.number("seconds").map(|s| (k, s)))
-        .max_by(|a, b| a.1.total_cmp(&b.1));
+    let timed = done_values(&g.frames, "seconds");
+    let seconds = values(&timed);
+    let slowest = timed.into_iter().max_by(|a, b| a.1.total_cmp(&b.1));
     let mut flagged = outliers(&g.frames, "noisy_percent", 0.05, args.outlier_k);
     flagged.extend(outliers(&g.frames, "fireflies", 2.0, args.outlier_k));
     let non_finite: Vec<&String> = g
@@ -355,20 +355,9 @@ pub(super) fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
                 slowest.map_or("", |s| s.0.as_str())
             );
         }
-        let noisy: Vec<f64> = g
-            .frames
-            .values()
-            .filter(|f| f.state == State::Done)
-            .filter_map(|f| f.number("noisy_percent"))
-            .collect();
-        let ff: Vec<f64> = g
-            .frames
-            .values()
-            .filter(|f| f.state == State::Done)
-            .filter_map(|f| f.number("fireflies"))
-            .collect();
-        if !noisy.is_empty() {
-            let (n, f) = (sorted(noisy), sorted(ff));
+        let n = values(&done_values(&g.frames, "noisy_percent"));
+        let f = values(&done_values(&g.frames, "fireflies"));
+        if !n.is_empty() {
             let _ = writeln!(
                 text,
                 "noisy pixels: median {:.2}% (from {:.2}% to {:.2}%); fireflies: median {} (from {} to {})",
@@ -376,15 +365,13 @@ pub(super) fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
             );
         }
         for o in &flagged {
-            let what = if o.field == "fireflies" {
-                format!("{} fireflies", o.value)
+            let (what, med) = if o.field == "fireflies" {
+                (format!("{} fireflies", o.value), format!("{}", o.median))
             } else {
-                format!("noisy {:.2}%", o.value)
-            };
-            let med = if o.field == "fireflies" {
-                format!("{}", o.median)
-            } else {
-                format!("{:.2}%", o.median)
+                (
+                    format!("noisy {:.2}%", o.value),
+                    format!("{:.2}%", o.median),
+                )
             };
             let _ = writeln!(text, "stands out: {}: {what} (shot median {med})", o.key);
         }

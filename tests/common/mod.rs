@@ -42,6 +42,26 @@ pub fn awam(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
         .expect("run awam")
 }
 
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// `bash -euo pipefail -c script` in `dir`, with the tested `awam` first on the PATH: how
+/// the README's shell examples are run.
+pub fn shell(dir: &Path, script: &str) -> Command {
+    let bin = Path::new(env!("CARGO_BIN_EXE_awam")).parent().unwrap();
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let mut c = Command::new("bash");
+    c.args(["-euo", "pipefail", "-c", script])
+        .current_dir(dir)
+        .env("PATH", path);
+    c
+}
+
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
