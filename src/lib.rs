@@ -19,7 +19,8 @@
 //! ```
 //!
 //! The public API: [`denoise`] with [`Params`] and [`Preset`], [`denoise_guided`] with a
-//! renderer's [`Guides`] (albedo, normals), [`Image`], [`io`] (PNG and OpenEXR read and
+//! renderer's [`Guides`] (albedo, normals), [`denoise_temporal`] with the [`Frame`]s
+//! around one of a sequence, [`Image`], [`io`] (PNG and OpenEXR read and
 //! write, the only code that knows file formats: [`io::read_layer`] picks the beauty of a
 //! multilayer EXR, [`io::read_passes`] its render passes), [`Method`] (awam and the four
 //! classical baselines behind one call) and [`eval`] (the paper's metrics and the method
@@ -78,4 +79,79 @@ pub fn denoise_guided(input: &Image, guides: &Guides, params: &Params) -> Result
         Preset::Paper => paper::run(input, params),
         Preset::Default => default::run(input, guides, params),
     }
+}
+
+/// One frame of a sequence made ready for temporal filtering ([`denoise_temporal`]): the
+/// default preset's stages up to its second pass, which reads this frame's samples when
+/// it filters this frame or one near it.
+pub struct Frame {
+    prepared: default::Prepared,
+    params: Params,
+}
+
+impl Frame {
+    /// Takes `input` (with its `guides`) through the default preset's stages before its
+    /// second pass. Fails as [`denoise_guided`] does, and for any preset but the default
+    /// (the paper's method filters one image).
+    pub fn prepare(input: &Image, guides: &Guides, params: &Params) -> Result<Frame> {
+        params.validate()?;
+        guides.check(input.width, input.height)?;
+        if params.preset != Preset::Default {
+            return Err(Error::InvalidParameter(
+                "temporal filtering needs the default preset (the paper's method filters one image)"
+                    .into(),
+            ));
+        }
+        Ok(Frame {
+            prepared: default::prepare(input, guides, params)?,
+            params: *params,
+        })
+    }
+}
+
+/// Denoises `input`, a frame of a sequence, with samples from the frames around it
+/// (docs/algorithm.md section 5): `frames[centre]` is `input` [prepared](Frame::prepare),
+/// and each other entry the frame that many places away in the sequence, or `None` where
+/// there is none (before the first frame, after the last, or one that could not be read).
+/// Each neighbour's samples are weighed like the window's own, by how well they match
+/// the frame's guide (and passes), so what moved is not averaged in. A neighbour whose
+/// size, colour channels, render passes or parameters differ from `input`'s is left out;
+/// [`Summary::neighbour_frames`] says how many were used. With no neighbour the result
+/// is [`denoise_guided`]'s, bit for bit.
+///
+/// Fails when `frames[centre]` is missing or was prepared with other parameters than
+/// `params`, or is not `input`'s size.
+pub fn denoise_temporal(
+    input: &Image,
+    frames: &[Option<&Frame>],
+    centre: usize,
+    params: &Params,
+) -> Result<Denoised> {
+    params.validate()?;
+    let me = frames.get(centre).copied().flatten().ok_or_else(|| {
+        Error::InvalidParameter(format!("the frame at place {centre} is missing"))
+    })?;
+    if me.params != *params {
+        return Err(Error::InvalidParameter(
+            "the frame was prepared with other parameters".into(),
+        ));
+    }
+    if (input.width, input.height) != (me.prepared.width(), me.prepared.height()) {
+        return Err(Error::Mismatch(format!(
+            "the frame was prepared from a {}x{} image, not {}x{}",
+            me.prepared.width(),
+            me.prepared.height(),
+            input.width,
+            input.height
+        )));
+    }
+    let others: Vec<(&default::Prepared, usize)> = frames
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| {
+            let f = (*f)?;
+            (i != centre && f.params == *params).then(|| (&f.prepared, i.abs_diff(centre)))
+        })
+        .collect();
+    default::finish(input, &me.prepared, &others, params)
 }

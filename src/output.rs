@@ -20,6 +20,9 @@ pub struct Summary {
     pub negative: usize,
     /// Albedo samples outside [0, 1], clamped ([`crate::Guides`]).
     pub albedo_clamped: usize,
+    /// Neighbouring frames whose samples were taken (temporal filtering,
+    /// [`crate::denoise_temporal`]); 0 for a frame filtered alone.
+    pub neighbour_frames: usize,
 }
 
 impl Summary {
@@ -40,6 +43,7 @@ impl Summary {
             non_finite: counts.non_finite,
             negative: counts.negative,
             albedo_clamped: 0,
+            neighbour_frames: 0,
         }
     }
 

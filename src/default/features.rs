@@ -106,6 +106,24 @@ impl Features {
         }
     }
 
+    /// How many of the planes are the albedo's (3 or 0).
+    pub(crate) fn albedo_planes(&self) -> usize {
+        if self.albedo_scale.is_some() {
+            3
+        } else {
+            0
+        }
+    }
+
+    /// The factor that takes `other`'s albedo planes into this frame's units (1 if either
+    /// has none).
+    pub(crate) fn albedo_ratio(&self, other: &Features) -> f32 {
+        match (self.albedo_scale, other.albedo_scale) {
+            (Some(mine), Some(theirs)) => theirs / mine,
+            _ => 1.0,
+        }
+    }
+
     /// The albedo regression of the second pass, for a beauty of `channels` colour
     /// channels: with an albedo and an RGB beauty (each colour channel is fitted against
     /// its own albedo channel), else none.

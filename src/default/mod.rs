@@ -21,6 +21,7 @@ mod noise;
 mod pass;
 mod planes;
 mod sort;
+mod temporal;
 #[cfg(test)]
 mod testing;
 mod working;
@@ -32,6 +33,7 @@ use crate::output::Denoised;
 use crate::params::Params;
 use features::Features;
 use pass::PassInput;
+
 use planes::Padded;
 use working::Working;
 
@@ -45,6 +47,51 @@ const FIRST_GUIDE_RADIUS: usize = 1;
 /// Runs the default preset with `p` (already validated) on every colour channel of `input`
 /// (alpha untouched).
 pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised> {
+    let frame = prepare(input, guides, p)?;
+    finish(input, &frame, &[], p)
+}
+
+/// One frame taken through the default preset's stages up to its second pass: what the
+/// second pass reads of the frame it filters and, in temporal filtering (section 5), of the
+/// frames around it.
+pub(crate) struct Prepared {
+    space: Working,
+    /// v^κ of the working values, padded.
+    values: Vec<Padded>,
+    /// z of the working values, unpadded.
+    z: Vec<Vec<f32>>,
+    inv_sigma: Vec<f32>,
+    features: Features,
+    /// The first pass's result in z, padded: the second pass's guide.
+    guide: Vec<Padded>,
+    firefly_mask: Vec<u8>,
+    counts: crate::sanitize::Counts,
+    width: usize,
+    height: usize,
+}
+
+impl Prepared {
+    pub(crate) fn width(&self) -> usize {
+        self.width
+    }
+
+    pub(crate) fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Whether `other` can lend its samples to this frame's second pass: the same size,
+    /// colour channels and feature planes.
+    pub(crate) fn matches(&self, other: &Prepared) -> bool {
+        self.width == other.width
+            && self.height == other.height
+            && self.values.len() == other.values.len()
+            && self.features.planes.len() == other.features.planes.len()
+            && self.guide.first().map(|g| g.pad) == other.guide.first().map(|g| g.pad)
+    }
+}
+
+/// Stages 3.1–3.5's first pass of `input`, with `p` (already validated).
+pub(crate) fn prepare(input: &Image, guides: &Guides, p: &Params) -> Result<Prepared> {
     let (w, h) = (input.width, input.height);
     let nc = input.color.len();
     if !(1..=4).contains(&nc) {
@@ -80,36 +127,145 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     };
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
-    let input_pass = PassInput {
+    // 3.5, pass 1: fixed window, guided by the 3×3 mean of z; its result, back in z, is
+    // the guide of pass 2. It reads no feature planes: its guide is sharper where the
+    // colour alone decides (up to 0.34 dB better, at 2–4 spp, on both fixtures with
+    // passes, and faster)
+    let first_input = PassInput {
         values: &values,
         z: &z,
         inv_sigma: &inv_sigma,
-        features: &features.planes,
+        features: &[],
         regression: None,
+        others: &[],
         width: w,
         height: h,
     };
-    // 3.5, pass 1: fixed window, guided by the 3×3 mean of z; its result, back in z, is
-    // the guide of pass 2
-    let guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
+    let first_guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
     let first = FIRST_PASS_WINDOW.min(p.max_window);
-    let mut second: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
-    let rows = second.iter_mut().map(Padded::rows_mut).collect();
-    // the first pass reads no feature planes: its guide is sharper where the colour alone
-    // decides (up to 0.34 dB better, at 2–4 spp, on both fixtures with passes, and faster)
-    let first_input = PassInput {
-        features: &[],
-        ..input_pass
-    };
-    pass::run(&first_input, &guide, (first, first), p, rows, None, |u| {
-        space.to_z(u)
-    })?;
-    drop(guide);
+    let mut guide: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
+    let rows = guide.iter_mut().map(Padded::rows_mut).collect();
+    pass::run(
+        &first_input,
+        &first_guide,
+        (first, first),
+        p,
+        rows,
+        None,
+        |u| space.to_z(u),
+    )?;
+    Ok(Prepared {
+        space,
+        values,
+        z,
+        inv_sigma,
+        features,
+        guide,
+        firefly_mask,
+        counts: entered.counts,
+        width: w,
+        height: h,
+    })
+}
+
+/// A neighbouring frame's planes in the centre's units: the same, unless its exposure
+/// scale or albedo scale differ (then scaled copies).
+struct InCentreUnits<'a> {
+    values: Planes<'a>,
+    guide: Planes<'a>,
+    features: Planes<'a>,
+    dt: usize,
+}
+
+/// A frame's own planes, or scaled copies of them.
+enum Planes<'a> {
+    Own(&'a [Padded]),
+    Scaled(Vec<Padded>),
+}
+
+impl std::ops::Deref for Planes<'_> {
+    type Target = [Padded];
+    fn deref(&self) -> &[Padded] {
+        match self {
+            Planes::Own(p) => p,
+            Planes::Scaled(p) => p,
+        }
+    }
+}
+
+impl<'a> InCentreUnits<'a> {
+    fn new(centre: &Prepared, other: &'a Prepared, dt: usize) -> InCentreUnits<'a> {
+        let scaled = |planes: &'a [Padded], f: f32| -> Planes<'a> {
+            if f == 1.0 {
+                Planes::Own(planes)
+            } else {
+                Planes::Scaled(planes.iter().map(|pl| pl.scaled(f)).collect())
+            }
+        };
+        // linear values × r, r = s_other / s_centre (powers of two)
+        let r = other.space.scale() / centre.space.scale();
+        let values = scaled(&other.values, working::to_power(r, centre.space.kappa()));
+        let guide = scaled(&other.guide, r.sqrt());
+        let a = centre.features.albedo_ratio(&other.features);
+        let features = if a == 1.0 {
+            Planes::Own(&other.features.planes)
+        } else {
+            let n = other.features.albedo_planes();
+            Planes::Scaled(
+                other
+                    .features
+                    .planes
+                    .iter()
+                    .enumerate()
+                    .map(|(i, pl)| pl.scaled(if i < n { a } else { 1.0 }))
+                    .collect(),
+            )
+        };
+        InCentreUnits {
+            values,
+            guide,
+            features,
+            dt,
+        }
+    }
+}
+
+/// The second pass (3.5) of `centre`, a frame prepared from `input`, taking samples also
+/// from `others` (frame, how many frames away) that [`Prepared::matches`] it (section 5); the
+/// result back to the input's values.
+pub(crate) fn finish(
+    input: &Image,
+    centre: &Prepared,
+    others: &[(&Prepared, usize)],
+    p: &Params,
+) -> Result<Denoised> {
+    let (w, h) = (centre.width, centre.height);
+    let nc = centre.values.len();
+    let converted: Vec<InCentreUnits> = others
+        .iter()
+        .filter(|(o, dt)| *dt > 0 && centre.matches(o))
+        .map(|&(o, dt)| InCentreUnits::new(centre, o, dt))
+        .collect();
+    let other_inputs: Vec<pass::OtherInput> = converted
+        .iter()
+        .map(|o| pass::OtherInput {
+            values: &o.values,
+            guide: &o.guide,
+            features: &o.features,
+            dt: o.dt,
+        })
+        .collect();
     // 3.5, pass 2: the growing window, with the albedo regression (4.3) if there is an
     // albedo; its result back to the input's values
     let second_pass = PassInput {
-        regression: features.regression(nc),
-        ..input_pass
+        values: &centre.values,
+        z: &centre.z,
+        inv_sigma: &centre.inv_sigma,
+        features: &centre.features.planes,
+        regression: centre.features.regression(nc),
+        others: &other_inputs,
+        width: w,
+        height: h,
     };
     let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; nc];
     let mut noisy_mask = vec![0u8; w * h];
@@ -119,11 +275,23 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
         .collect();
     let noisy = Some(&mut noisy_mask[..]);
     let windows = (p.window, p.max_window);
-    pass::run(&second_pass, &second, windows, p, rows, noisy, |u| {
+    let space = &centre.space;
+    // 5: the guide, too, from every frame where it matches
+    let merged;
+    let guide = if other_inputs.is_empty() {
+        &centre.guide[..]
+    } else {
+        let others: Vec<&[Padded]> = other_inputs.iter().map(|o| o.guide).collect();
+        merged = temporal::merged_guide(&centre.guide, &others, &centre.inv_sigma);
+        &merged[..]
+    };
+    pass::run(&second_pass, guide, windows, p, rows, noisy, |u| {
         space.to_output(u)
     })?;
-    let mut denoised = Denoised::new(input, out, noisy_mask, firefly_mask, entered.counts);
-    denoised.summary.albedo_clamped = features.albedo_clamped;
+    let firefly_mask = centre.firefly_mask.clone();
+    let mut denoised = Denoised::new(input, out, noisy_mask, firefly_mask, centre.counts);
+    denoised.summary.albedo_clamped = centre.features.albedo_clamped;
+    denoised.summary.neighbour_frames = other_inputs.len();
     Ok(denoised)
 }
 

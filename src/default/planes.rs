@@ -43,6 +43,14 @@ impl Padded {
         p
     }
 
+    /// A copy with every sample times `f`.
+    pub(crate) fn scaled(&self, f: f32) -> Padded {
+        Padded {
+            data: self.data.par_iter().map(|v| v * f).collect(),
+            ..*self
+        }
+    }
+
     /// The image's rows.
     pub(crate) fn rows(&self) -> Vec<&[f32]> {
         let (pad, width) = (self.pad, self.width);

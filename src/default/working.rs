@@ -98,6 +98,16 @@ impl Working {
         (space, entered)
     }
 
+    /// The exposure scale linear values are divided by.
+    pub(crate) fn scale(&self) -> f32 {
+        self.scale
+    }
+
+    /// The power mean's exponent κ.
+    pub(crate) fn kappa(&self) -> f64 {
+        self.kappa
+    }
+
     /// The values the power mean aggregates: `v^κ` of the linear planes, in place.
     pub(crate) fn to_power(&self, mut planes: Vec<Padded>) -> Vec<Padded> {
         let kappa = self.kappa;

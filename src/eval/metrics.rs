@@ -107,6 +107,17 @@ pub fn mse(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     s / n as f64
 }
 
+/// Flicker of a sequence: the mean over consecutive pairs of frames of the RMS difference
+/// of their samples (planes as [`judged`] gives them, 0–255 scale): how much a still
+/// picture crawls from frame to frame. 0 for fewer than two frames.
+pub fn flicker(frames: &[Vec<Vec<f64>>]) -> f64 {
+    if frames.len() < 2 {
+        return 0.0;
+    }
+    let pairs = frames.windows(2).map(|f| mse(&f[0], &f[1]).sqrt());
+    pairs.sum::<f64>() / (frames.len() - 1) as f64
+}
+
 /// PSNR = 10 log10(255² / MSE); infinite when MSE = 0.
 pub fn psnr_of_mse(mse: f64) -> f64 {
     if mse == 0.0 {

@@ -39,6 +39,28 @@ pub(crate) fn rings(max_radius: usize, beta: f64, stride: usize) -> Vec<Vec<Offs
         .collect()
 }
 
+/// The offsets of a neighbouring frame's samples (docs/algorithm.md section 5): the 3×3 block
+/// around the centre's place, each with the spatial weight of its distance in space and
+/// time, β^(−√(dx² + dy² + dt²)), `dt` frames away (only the centre's place where the
+/// window has no first ring, `max_radius` 0).
+pub(crate) fn frame_offsets(dt: usize, beta: f64, stride: usize, max_radius: usize) -> Vec<Offset> {
+    let ln_beta = beta.ln();
+    let r = max_radius.min(1) as isize;
+    let mut block = Vec::with_capacity(9);
+    for dy in -r..=r {
+        for dx in -r..=r {
+            let d = ((dy * dy + dx * dx) as f64 + (dt * dt) as f64).sqrt();
+            block.push(Offset {
+                dy,
+                dx,
+                index: dy * stride as isize + dx,
+                alpha: (-d * ln_beta).exp() as f32,
+            });
+        }
+    }
+    block
+}
+
 /// `L` consecutive samples of `s` from `i`.
 #[inline(always)]
 fn load<const L: usize>(s: &[f32], i: usize) -> [f32; L] {
@@ -95,15 +117,16 @@ impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
     #[inline(always)]
     fn ring<const BORDER: bool, const GROW: bool, const SQUARES: bool, const REGRESS: bool>(
         &self,
+        src: &Sources<N, M>,
         ring: &[Offset],
         s: &mut Sums<N, L>,
     ) {
         let p = self.planes;
         for o in ring {
             let j = self.index.wrapping_add_signed(o.index);
-            let gn: [[f32; L]; N] = std::array::from_fn(|c| load(p.guide[c], j));
-            let fn_: [[f32; L]; M] = std::array::from_fn(|c| load(p.features[c], j));
-            let pn: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], j));
+            let gn: [[f32; L]; N] = std::array::from_fn(|c| load(src.guide[c], j));
+            let fn_: [[f32; L]; M] = std::array::from_fn(|c| load(src.features[c], j));
+            let pn: [[f32; L]; N] = std::array::from_fn(|c| load(src.values[c], j));
             let valid: [f32; L] = if BORDER {
                 let ny = self.y as isize + o.dy;
                 let row_in = ny >= 0 && ny < p.height as isize;
@@ -159,6 +182,21 @@ impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
     }
 }
 
+/// The planes a pass reads its neighbours' samples from: the centre's own frame or a
+/// neighbouring one, padded alike.
+#[derive(Clone, Copy)]
+pub(crate) struct Sources<'a, const N: usize, const M: usize> {
+    pub(crate) guide: [&'a [f32]; N],
+    pub(crate) features: [&'a [f32]; M],
+    pub(crate) values: [&'a [f32]; N],
+}
+
+/// A neighbouring frame of the centre's, and the offsets taken from it.
+pub(crate) struct OtherFrame<'a, const N: usize, const M: usize> {
+    pub(crate) sources: Sources<'a, N, M>,
+    pub(crate) offsets: Vec<Offset>,
+}
+
 /// The planes and settings one pass reads.
 pub(crate) struct PassPlanes<'a, const N: usize, const M: usize> {
     /// The guide, padded like the values.
@@ -176,6 +214,9 @@ pub(crate) struct PassPlanes<'a, const N: usize, const M: usize> {
     pub(crate) stride: usize,
     /// Rings always taken (the initial window's radius).
     pub(crate) r0: usize,
+    /// Neighbouring frames (temporal filtering): their samples are taken after the
+    /// initial window's rings and before the window grows.
+    pub(crate) others: Vec<OtherFrame<'a, N, M>>,
     pub(crate) n_eff: f32,
     pub(crate) inv_t: f32,
     /// The albedo regression, if this pass makes one (the first three feature planes are
@@ -260,7 +301,41 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
         let regress = M >= 3 && p.regression.is_some();
         // the mean albedo difference over the centre and its first ring
         let mut first_ring_d = [[0f32; L]; N];
+        let own = Sources {
+            guide: p.guide,
+            features: p.features,
+            values: p.values,
+        };
+        // the other frames come after the initial window (and its first ring, whatever
+        // the window), before any growth; squared weights count if the window may grow
+        let others_at = p.r0.max(1).min(p.rings.len());
+        let squares_after_others = p.rings.len() > others_at;
+        macro_rules! go {
+            ($src:expr, $ring:expr, $b:literal, $g:literal, $s:literal) => {
+                if regress {
+                    centre.ring::<$b, $g, $s, true>($src, $ring, &mut s)
+                } else {
+                    centre.ring::<$b, $g, $s, false>($src, $ring, &mut s)
+                }
+            };
+        }
+        macro_rules! others {
+            () => {
+                for other in &p.others {
+                    let o = &other.offsets[..];
+                    match (inside, squares_after_others) {
+                        (true, false) => go!(&other.sources, o, false, false, false),
+                        (true, true) => go!(&other.sources, o, false, false, true),
+                        (false, false) => go!(&other.sources, o, true, false, false),
+                        (false, true) => go!(&other.sources, o, true, false, true),
+                    }
+                }
+            };
+        }
         for (ri, ring) in p.rings.iter().enumerate() {
+            if ri == others_at {
+                others!();
+            }
             let growing = ri + 1 > p.r0;
             if growing {
                 // grow only where the effective count is still too small
@@ -276,24 +351,15 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             let masked = growing && centre.active[..n].contains(&0.0);
             // squared weights count only if the effective count is checked after this ring
             let squares = ri + 1 < p.rings.len() && p.rings.len() > p.r0;
-            macro_rules! go {
-                ($b:literal, $g:literal, $s:literal) => {
-                    if regress {
-                        centre.ring::<$b, $g, $s, true>(ring, &mut s)
-                    } else {
-                        centre.ring::<$b, $g, $s, false>(ring, &mut s)
-                    }
-                };
-            }
             match (inside, masked, squares) {
-                (true, false, false) => go!(false, false, false),
-                (true, false, true) => go!(false, false, true),
-                (true, true, false) => go!(false, true, false),
-                (true, true, true) => go!(false, true, true),
-                (false, false, false) => go!(true, false, false),
-                (false, false, true) => go!(true, false, true),
-                (false, true, false) => go!(true, true, false),
-                (false, true, true) => go!(true, true, true),
+                (true, false, false) => go!(&own, ring, false, false, false),
+                (true, false, true) => go!(&own, ring, false, false, true),
+                (true, true, false) => go!(&own, ring, false, true, false),
+                (true, true, true) => go!(&own, ring, false, true, true),
+                (false, false, false) => go!(&own, ring, true, false, false),
+                (false, false, true) => go!(&own, ring, true, false, true),
+                (false, true, false) => go!(&own, ring, true, true, false),
+                (false, true, true) => go!(&own, ring, true, true, true),
             }
             if regress && ri == 0 {
                 for c in 0..N {
@@ -302,6 +368,10 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
                     }
                 }
             }
+        }
+        if others_at == p.rings.len() {
+            // a window that never grows
+            others!();
         }
         if let (true, Some(r)) = (regress, p.regression) {
             for (c, o) in out.iter_mut().enumerate() {

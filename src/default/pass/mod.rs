@@ -13,8 +13,9 @@ use crate::cpu::Isa;
 use crate::error::Result;
 use crate::params::Params;
 use dispatch::filter_row_on;
+pub(crate) use exp::exp_neg;
 pub(crate) use kernel::Regression;
-use kernel::{rings, PassPlanes};
+use kernel::{frame_offsets, rings, OtherFrame, PassPlanes, Sources};
 use rayon::prelude::*;
 
 /// What a filtering pass needs besides its guide.
@@ -31,8 +32,21 @@ pub(crate) struct PassInput<'a> {
     /// The albedo regression, if this pass makes one: the first three feature planes are
     /// then the albedo, and there are three colour channels.
     pub(crate) regression: Option<Regression>,
+    /// Neighbouring frames whose samples the pass also takes (temporal filtering).
+    pub(crate) others: &'a [OtherInput<'a>],
     pub(crate) width: usize,
     pub(crate) height: usize,
+}
+
+/// A neighbouring frame's planes for a pass, in the centre frame's working space and
+/// padded like its planes.
+#[derive(Clone, Copy)]
+pub(crate) struct OtherInput<'a> {
+    pub(crate) values: &'a [Padded],
+    pub(crate) guide: &'a [Padded],
+    pub(crate) features: &'a [Padded],
+    /// How many frames away from the centre's it is.
+    pub(crate) dt: usize,
 }
 
 /// One filtering pass (the paper's steps 4–5 made fuzzy): every pixel becomes the weighted
@@ -109,6 +123,24 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
         .features
         .iter()
         .all(|v| v.stride == stride && v.pad == pad));
+    let others = input
+        .others
+        .iter()
+        .map(|o| {
+            debug_assert!(o.values.len() == N && o.guide.len() == N && o.features.len() == M);
+            debug_assert!(o.values.iter().chain(o.guide).chain(o.features).all(|v| {
+                v.stride == stride && v.pad == pad && v.width == width && v.height == height
+            }));
+            OtherFrame {
+                sources: Sources {
+                    guide: std::array::from_fn(|c| o.guide[c].data.as_slice()),
+                    features: std::array::from_fn(|c| o.features[c].data.as_slice()),
+                    values: std::array::from_fn(|c| o.values[c].data.as_slice()),
+                },
+                offsets: frame_offsets(o.dt, p.beta, stride, radius),
+            }
+        })
+        .collect();
     let planes = PassPlanes::<N, M> {
         guide: std::array::from_fn(|c| guide[c].data.as_slice()),
         features: std::array::from_fn(|c| input.features[c].data.as_slice()),
@@ -121,6 +153,7 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
         pad,
         stride,
         r0: window / 2,
+        others,
         n_eff: p.min_clean as f32,
         // T = 0 (also written −0) never trusts the centre: 1/T is the largest finite
         // factor, not ∞, so that a zero distance gives weight 1 rather than 0 · ∞

@@ -138,6 +138,7 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
         z: &case.z,
         inv_sigma: &case.inv_sigma,
         features: &features,
+        others: &[],
         width,
         height,
     };
