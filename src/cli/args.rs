@@ -224,6 +224,13 @@ pub struct DenoiseArgs {
     /// expected; a missing one fails. Without it, the frames that exist are used.
     #[arg(long, value_name = "LIST")]
     pub frames: Option<String>,
+    /// Temporal filtering for shots: each frame also takes samples from up to N frames on
+    /// each side (the frame pattern's neighbours, read even when --frames leaves them out;
+    /// without a pattern, the neighbouring inputs), weighed by how well they match it, so
+    /// what moved is left out. Reduces flicker; default preset only; 0 filters each frame
+    /// alone.
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=8))]
+    pub temporal: u32,
     /// Leave frames alone whose output (and masks) exist and decode completely, to resume
     /// a batch; an empty, truncated or foreign file in their place is written again.
     #[arg(long)]

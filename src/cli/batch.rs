@@ -14,6 +14,7 @@
 use crate::error::{Error, Result};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// One frame of a batch.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -21,6 +22,23 @@ pub struct Item {
     pub input: PathBuf,
     /// The frame number, for inputs that came from a frame pattern.
     pub frame: Option<i64>,
+    /// The frame pattern it came from, for the files of other frames.
+    pub pattern: Option<Arc<Siblings>>,
+}
+
+/// The files of a frame pattern: its folder and the pattern.
+#[derive(Debug, PartialEq, Eq)]
+pub struct Siblings {
+    dir: PathBuf,
+    pattern: FramePattern,
+}
+
+impl Item {
+    /// The file of frame `frame` of the pattern this item came from, if it came from one.
+    pub fn frame_file(&self, frame: i64) -> Option<PathBuf> {
+        let s = self.pattern.as_ref()?;
+        Some(s.dir.join(s.pattern.name(frame)))
+    }
 }
 
 fn usage(msg: String) -> Error {
@@ -292,6 +310,10 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
         };
         if let Some(pat) = pattern {
             used_frames = true;
+            let siblings = Arc::new(Siblings {
+                dir: dir.clone(),
+                pattern: pat.clone(),
+            });
             match frames {
                 Some(list) => {
                     if items.len() + list.len() > MAX_FRAMES as usize {
@@ -302,6 +324,7 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
                     items.extend(list.iter().map(|&f| Item {
                         input: dir.join(pat.name(f)),
                         frame: Some(f),
+                        pattern: Some(Arc::clone(&siblings)),
                     }))
                 }
                 None => {
@@ -319,6 +342,7 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
                     items.extend(found.into_iter().map(|(f, n)| Item {
                         input: dir.join(n),
                         frame: Some(f),
+                        pattern: Some(Arc::clone(&siblings)),
                     }));
                 }
             }
@@ -334,6 +358,7 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
             items.extend(found.into_iter().map(|n| Item {
                 input: dir.join(n),
                 frame: None,
+                pattern: None,
             }));
         } else if input.is_dir() {
             let found: Vec<PathBuf> = list_dir(input)?
@@ -347,11 +372,16 @@ pub fn expand(inputs: &[PathBuf], frames: Option<&[i64]>) -> Result<Vec<Item>> {
                     input.display()
                 )));
             }
-            items.extend(found.into_iter().map(|input| Item { input, frame: None }));
+            items.extend(found.into_iter().map(|input| Item {
+                input,
+                frame: None,
+                pattern: None,
+            }));
         } else {
             items.push(Item {
                 input: input.clone(),
                 frame: None,
+                pattern: None,
             });
         }
     }
@@ -585,6 +615,7 @@ mod tests {
         let item = Item {
             input: PathBuf::from("renders/shot.1001.exr"),
             frame: Some(1001),
+            pattern: None,
         };
         let out =
             |t: Option<&str>, d: Option<&str>| output_for(&item, t, d.map(Path::new)).unwrap();

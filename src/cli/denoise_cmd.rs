@@ -20,6 +20,8 @@ use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+mod temporal;
+
 /// Frames at least this large are processed one at a time (each row-parallel).
 const LARGE_FRAME: usize = 2_000_000;
 
@@ -305,6 +307,109 @@ impl Budget {
     }
 }
 
+/// A frame read for denoising: the decoded file, its render passes, and what the user
+/// should know about how they were read.
+struct Loaded {
+    decoded: io::Decoded,
+    passes: io::Passes,
+    notes: Vec<String>,
+}
+
+/// Reads the frame of `item` and, for a method that uses them, its render passes.
+fn load(
+    item: &Item,
+    method: &Method,
+    args: &DenoiseArgs,
+    limits: &io::Limits,
+) -> anyhow::Result<Loaded> {
+    let input = &item.input;
+    let decoded = io::read_layer(input, limits, args.passes.layer.as_deref())
+        .with_context(|| format!("can't read {}", input.display()))?;
+    let mut notes = Vec::new();
+    let passes = if uses_passes(method) {
+        let spec = args.passes.spec(item)?;
+        io::read_passes(&decoded, &spec, limits)
+            .with_context(|| format!("can't read the render passes of {}", input.display()))?
+    } else {
+        let explicit = args.passes.explicit();
+        if !explicit.is_empty() {
+            notes.push(format!(
+                "the paper preset uses no render passes: {} ignored",
+                explicit.join(", ")
+            ));
+        }
+        io::Passes::default()
+    };
+    notes.extend(passes.notes.iter().cloned());
+    Ok(Loaded {
+        decoded,
+        passes,
+        notes,
+    })
+}
+
+/// What a frame's run gives when it succeeds.
+type Outcome = (crate::Summary, String, Vec<String>, Vec<io::PassUse>);
+
+/// Writes `result`, the denoised frame of `loaded`, to `job`'s output (masks first).
+fn deliver(job: &Job, loaded: &mut Loaded, result: crate::Denoised) -> anyhow::Result<Outcome> {
+    if job.create_dir {
+        for p in std::iter::once(&job.output)
+            .chain(job.mask.iter())
+            .chain(job.firefly_mask.iter())
+        {
+            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("can't create {}", dir.display()))?;
+            }
+        }
+    }
+    // The masks first and the image last: an image on disk means its frame is complete
+    // (what --skip-existing relies on), even when a run is stopped between the writes.
+    let (w, h) = (result.image.width, result.image.height);
+    for (path, mask) in [
+        (&job.mask, &result.noisy_mask),
+        (&job.firefly_mask, &result.firefly_mask),
+    ] {
+        if let Some(p) = path {
+            io::write_mask(p, w, h, mask)
+                .with_context(|| format!("can't write {}", p.display()))?;
+        }
+    }
+    let decoded = &mut loaded.decoded;
+    io::write(&job.output, &result.image, Some(&mut decoded.source))
+        .with_context(|| format!("can't write {}", job.output.display()))?;
+    let mut notes = std::mem::take(&mut loaded.notes);
+    notes.extend(
+        io::lossless_substitutions(&decoded.source)
+            .iter()
+            .map(|s| s.to_string()),
+    );
+    // the beauty's channel group, when it is not the bare R, G, B
+    let layout = match &decoded.source {
+        io::Source::Exr(s) if !s.beauty_name().is_empty() => {
+            format!("{} {}", s.beauty_name(), decoded.image.layout_name())
+        }
+        _ => decoded.image.layout_name(),
+    };
+    Ok((result.summary, layout, notes, loaded.passes.used.clone()))
+}
+
+/// The status of a frame from its outcome.
+fn status_of(result: anyhow::Result<Outcome>, start: Instant, memory: u64) -> Status {
+    match result {
+        Ok((report, layout, notes, passes)) => Status::Done {
+            report,
+            layout,
+            seconds: start.elapsed().as_secs_f64(),
+            memory,
+            notes,
+            passes,
+        },
+        Err(e) => Status::Failed(format!("{e:#}")),
+    }
+}
+
 fn run_job(
     job: &Job,
     method: &Method,
@@ -316,31 +421,13 @@ fn run_job(
         return Status::Skipped;
     }
     let start = Instant::now();
-    type Outcome = (crate::Summary, String, Vec<String>, Vec<io::PassUse>);
     let result = (|| -> anyhow::Result<Outcome> {
-        let input = &job.item.input;
-        let mut decoded = io::read_layer(input, limits, args.passes.layer.as_deref())
-            .with_context(|| format!("can't read {}", input.display()))?;
-        let mut notes = Vec::new();
-        let passes = if uses_passes(method) {
-            let spec = args.passes.spec(&job.item)?;
-            io::read_passes(&decoded, &spec, limits)
-                .with_context(|| format!("can't read the render passes of {}", input.display()))?
-        } else {
-            let explicit = args.passes.explicit();
-            if !explicit.is_empty() {
-                notes.push(format!(
-                    "the paper preset uses no render passes: {} ignored",
-                    explicit.join(", ")
-                ));
-            }
-            io::Passes::default()
-        };
-        notes.extend(passes.notes.iter().cloned());
+        let mut loaded = load(&job.item, method, args, limits)?;
+        let image = &loaded.decoded.image;
         let result = match method {
-            Method::Awam(params) => crate::denoise_guided(&decoded.image, &passes.guides, params)?,
+            Method::Awam(params) => crate::denoise_guided(image, &loaded.passes.guides, params)?,
             baseline => {
-                let image = baseline.apply(&decoded.image)?;
+                let image = baseline.apply(image)?;
                 let report = crate::Summary {
                     width: image.width,
                     height: image.height,
@@ -354,56 +441,71 @@ fn run_job(
                 }
             }
         };
-        if job.create_dir {
-            for p in std::iter::once(&job.output)
-                .chain(job.mask.iter())
-                .chain(job.firefly_mask.iter())
-            {
-                if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir)
-                        .with_context(|| format!("can't create {}", dir.display()))?;
-                }
-            }
-        }
-        // The masks first and the image last: an image on disk means its frame is complete
-        // (what --skip-existing relies on), even when a run is stopped between the writes.
-        let (w, h) = (result.image.width, result.image.height);
-        for (path, mask) in [
-            (&job.mask, &result.noisy_mask),
-            (&job.firefly_mask, &result.firefly_mask),
-        ] {
-            if let Some(p) = path {
-                io::write_mask(p, w, h, mask)
-                    .with_context(|| format!("can't write {}", p.display()))?;
-            }
-        }
-        io::write(&job.output, &result.image, Some(&mut decoded.source))
-            .with_context(|| format!("can't write {}", job.output.display()))?;
-        notes.extend(
-            io::lossless_substitutions(&decoded.source)
-                .iter()
-                .map(|s| s.to_string()),
-        );
-        // the beauty's channel group, when it is not the bare R, G, B
-        let layout = match &decoded.source {
-            io::Source::Exr(s) if !s.beauty_name().is_empty() => {
-                format!("{} {}", s.beauty_name(), decoded.image.layout_name())
-            }
-            _ => decoded.image.layout_name(),
-        };
-        Ok((result.summary, layout, notes, passes.used))
+        deliver(job, &mut loaded, result)
     })();
-    match result {
-        Ok((report, layout, notes, passes)) => Status::Done {
-            report,
-            layout,
-            seconds: start.elapsed().as_secs_f64(),
-            memory,
-            notes,
-            passes,
-        },
-        Err(e) => Status::Failed(format!("{e:#}")),
-    }
+    status_of(result, start, memory)
+}
+
+/// Runs the batch's frames each on its own, several at a time as memory allows, into
+/// `slots`.
+fn spatial(
+    jobs: &[Job],
+    method: &Method,
+    args: &DenoiseArgs,
+    limits: &io::Limits,
+    (max_memory, memory_source): (u64, &str),
+    reporter: &Reporter,
+    slots: &[Mutex<Option<Status>>],
+) {
+    // Frames start in order while what they need fits in the memory limit (small ones
+    // several at a time, each large one alone); a frame that can never fit fails alone.
+    // The dispatching thread is not one of the pool's, so waiting here holds up no frame.
+    let budget = Budget {
+        limit: max_memory,
+        used: Mutex::new(0),
+        freed: std::sync::Condvar::new(),
+    };
+    rayon::in_place_scope(|scope| {
+        for (index, (job, slot)) in jobs.iter().zip(slots).enumerate() {
+            let need = frame_need(job, method, args).and_then(|(need, pixels)| {
+                if need > max_memory {
+                    Err(anyhow::anyhow!(
+                        "can't denoise {}: it needs about {} of memory, more than {} ({memory_source}; set --max-memory to change it)",
+                        job.item.input.display(),
+                        crate::error::human_bytes(need),
+                        crate::error::human_bytes(max_memory)
+                    ))
+                } else {
+                    Ok((need, pixels))
+                }
+            });
+            let (need, pixels) = match need {
+                Ok(n) => n,
+                Err(e) => {
+                    // a skipped frame is not read, so it needs no memory
+                    let status = if args.skip_existing
+                        && finished(job, limits, args.passes.layer.as_deref())
+                    {
+                        Status::Skipped
+                    } else {
+                        Status::Failed(format!("{e:#}"))
+                    };
+                    reporter.frame(index, job, &status, method);
+                    *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);
+                    continue;
+                }
+            };
+            let grant = budget.acquire(need, pixels >= LARGE_FRAME as u64);
+            let (budget, reporter, method, limits) = (&budget, reporter, method, limits);
+            scope.spawn(move |_| {
+                reporter.start(index);
+                let status = run_job(job, method, args, limits, need);
+                budget.release(grant);
+                reporter.frame(index, job, &status, method);
+                *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);
+            });
+        }
+    });
 }
 
 /// The JSON record of one frame.
@@ -419,7 +521,7 @@ fn record_of(input: &Path, output: &Path, status: &Status) -> String {
         Status::Failed(e) => ("failed", json_str(e)),
         Status::Stopped(e) => ("stopped", json_str(e)),
     };
-    let fields: [String; 10] = match status {
+    let fields: [String; 11] = match status {
         Status::Done {
             report: r,
             seconds,
@@ -437,17 +539,18 @@ fn record_of(input: &Path, output: &Path, status: &Status) -> String {
             memory.to_string(),
             super::passes::json(passes),
             r.albedo_clamped.to_string(),
+            r.neighbour_frames.to_string(),
         ],
         _ => std::array::from_fn(|_| "null".to_string()),
     };
-    let [w, h, noisy, ff, nf, neg, secs, memory, passes, clamped] = fields;
+    let [w, h, noisy, ff, nf, neg, secs, memory, passes, clamped, neighbours] = fields;
     let notes = match status {
         Status::Done { notes, .. } => notes.iter().map(|n| json_str(n)).collect::<Vec<_>>(),
         _ => Vec::new(),
     };
     let notes = format!("[{}]", notes.join(", "));
     format!(
-        "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"passes\": {passes}, \"albedo_clamped\": {clamped}, \"seconds\": {secs}, \"memory_estimate\": {memory}, \"notes\": {notes}, \"status\": \"{kind}\", \"error\": {error}}}",
+        "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"passes\": {passes}, \"albedo_clamped\": {clamped}, \"neighbour_frames\": {neighbours}, \"seconds\": {secs}, \"memory_estimate\": {memory}, \"notes\": {notes}, \"status\": \"{kind}\", \"error\": {error}}}",
         json_str(&input.display().to_string()),
         json_str(&output.display().to_string())
     )
@@ -483,6 +586,12 @@ fn line(job: &Job, status: &Status, method: &Method) -> String {
     {
         if !passes.is_empty() {
             text.push_str(&format!("; {}", super::passes::summary(passes)));
+        }
+        if report.neighbour_frames > 0 {
+            text.push_str(&format!(
+                ", with {} neighbouring frames",
+                report.neighbour_frames
+            ));
         }
         if report.albedo_clamped > 0 {
             text.push_str(&format!(
@@ -616,6 +725,20 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
             )));
         }
     }
+    let temporal_params = match (&method, args.temporal) {
+        (_, 0) => None,
+        (Method::Awam(p), _) if p.preset == crate::Preset::Default => Some(*p),
+        _ => {
+            return Err(usage(
+                "--temporal needs --method awam with the default preset (the paper's method filters one image)",
+            ))
+        }
+    };
+    if temporal_params.is_some() && args.in_place {
+        return Err(usage(
+            "--temporal can't write over its inputs (--in-place): a later frame reads them as neighbours; give --out-dir or --output",
+        ));
+    }
     let jobs = plan(args)?;
     for job in &jobs {
         // pass files named by templates or frame patterns, checked before any frame is read
@@ -659,56 +782,23 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
         single,
         progress,
     };
-    // Frames start in order while what they need fits in the memory limit (small ones
-    // several at a time, each large one alone); a frame that can never fit fails alone.
-    // The dispatching thread is not one of the pool's, so waiting here holds up no frame.
-    let budget = Budget {
-        limit: max_memory,
-        used: Mutex::new(0),
-        freed: std::sync::Condvar::new(),
-    };
     let slots: Vec<Mutex<Option<Status>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
-    rayon::in_place_scope(|scope| {
-        for (index, (job, slot)) in jobs.iter().zip(&slots).enumerate() {
-            let need = frame_need(job, &method, args).and_then(|(need, pixels)| {
-                if need > max_memory {
-                    Err(anyhow::anyhow!(
-                        "can't denoise {}: it needs about {} of memory, more than {} ({memory_source}; set --max-memory to change it)",
-                        job.item.input.display(),
-                        crate::error::human_bytes(need),
-                        crate::error::human_bytes(max_memory)
-                    ))
-                } else {
-                    Ok((need, pixels))
-                }
-            });
-            let (need, pixels) = match need {
-                Ok(n) => n,
-                Err(e) => {
-                    // a skipped frame is not read, so it needs no memory
-                    let status = if args.skip_existing
-                        && finished(job, &limits, args.passes.layer.as_deref())
-                    {
-                        Status::Skipped
-                    } else {
-                        Status::Failed(format!("{e:#}"))
-                    };
-                    reporter.frame(index, job, &status, &method);
-                    *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);
-                    continue;
-                }
-            };
-            let grant = budget.acquire(need, pixels >= LARGE_FRAME as u64);
-            let (budget, reporter, method, limits) = (&budget, &reporter, &method, &limits);
-            scope.spawn(move |_| {
-                reporter.start(index);
-                let status = run_job(job, method, args, limits, need);
-                budget.release(grant);
-                reporter.frame(index, job, &status, method);
-                *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);
-            });
-        }
-    });
+    if let Some(params) = &temporal_params {
+        let memory = (max_memory, memory_source);
+        temporal::run(
+            &jobs, &method, params, args, &limits, memory, &reporter, &slots,
+        );
+    } else {
+        spatial(
+            &jobs,
+            &method,
+            args,
+            &limits,
+            (max_memory, memory_source),
+            &reporter,
+            &slots,
+        );
+    }
     let statuses: Vec<Status> = slots
         .into_iter()
         .map(|s| {
@@ -788,6 +878,7 @@ mod tests {
             item: Item {
                 input: PathBuf::from("in.exr"),
                 frame: None,
+                pattern: None,
             },
             output: PathBuf::from("out.exr"),
             create_dir: false,

@@ -113,6 +113,7 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
         let item = Item {
             input: input.clone(),
             frame: None,
+            pattern: None,
         };
         // only the default preset uses passes: for the others they are not read
         let guided = methods

@@ -780,6 +780,7 @@ pub fn batch_plan(s: &Scratch, data: &[u8]) {
                 items.push(Item {
                     input: dir.join(name),
                     frame: Some(f),
+                    pattern: None,
                 });
             }
         }

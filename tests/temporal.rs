@@ -1,0 +1,233 @@
+//! Temporal filtering (`--temporal N`, [`awam::denoise_temporal`]) on the two rendered
+//! sequences in `fixtures/`: a locked-off Cornell box (`static_seq`, one reference) and a
+//! camera pan with a lamp crossing the box (`pan_seq`, a reference per frame), 8 frames of
+//! 8 spp each.
+
+mod common;
+use awam::eval::metrics::{flicker, judged, mse, psnr_of_mse, Storage};
+use awam::{io, Params};
+use common::{awam, expect_code, listing, root};
+use std::path::{Path, PathBuf};
+
+const FRAMES: std::ops::RangeInclusive<i64> = 1001..=1008;
+
+fn seq(name: &str) -> PathBuf {
+    root().join("fixtures").join(format!("{name}_seq"))
+}
+
+/// The 0–255 planes of an EXR as the metrics judge them.
+fn planes(path: &Path) -> Vec<Vec<f64>> {
+    let d = io::read(path, u64::MAX).unwrap();
+    judged(&d.image, Storage::ExrFloat)
+}
+
+/// Denoises the 8 frames of `name` into `out` with `extra` arguments.
+fn denoise(name: &str, out: &Path, extra: &[&str]) {
+    let pattern = seq(name).join(format!("{name}.####.exr"));
+    let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"denoise", &"-q", &pattern];
+    let out_dir = ["--out-dir", out.to_str().unwrap()];
+    for a in out_dir.iter().chain(extra) {
+        args.push(a);
+    }
+    expect_code(&awam(&args), 0);
+}
+
+/// PSNR of each frame in `dir` against its reference, and the sequence's flicker.
+fn scores(name: &str, dir: &Path) -> (Vec<f64>, f64) {
+    let frames: Vec<Vec<Vec<f64>>> = FRAMES
+        .map(|f| planes(&dir.join(format!("{name}.{f}.exr"))))
+        .collect();
+    let psnr = FRAMES
+        .zip(&frames)
+        .map(|(f, out)| {
+            let per_frame = seq(name).join(format!("{name}_ref.{f}.exr"));
+            let reference = if per_frame.is_file() {
+                per_frame
+            } else {
+                seq(name).join(format!("{name}_ref.exr"))
+            };
+            psnr_of_mse(mse(out, &planes(&reference)))
+        })
+        .collect();
+    (psnr, flicker(&frames))
+}
+
+fn bytes_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    listing(dir)
+        .into_iter()
+        .map(|n| {
+            let b = std::fs::read(dir.join(&n)).unwrap();
+            (n, b)
+        })
+        .collect()
+}
+
+#[test]
+fn no_neighbour_gives_the_spatial_result() {
+    let path = seq("static").join("static.1001.exr");
+    let d = io::read(&path, u64::MAX).unwrap();
+    let p = Params::DEFAULT;
+    let alone = awam::denoise(&d.image, &p).unwrap();
+    let frame = awam::Frame::prepare(&d.image, &awam::Guides::NONE, &p).unwrap();
+    let temporal = awam::denoise_temporal(&d.image, &[None, Some(&frame), None], 1, &p).unwrap();
+    let bits =
+        |i: &awam::Image| -> Vec<u32> { i.color.iter().flatten().map(|v| v.to_bits()).collect() };
+    assert_eq!(bits(&alone.image), bits(&temporal.image));
+    assert_eq!(temporal.summary.neighbour_frames, 0);
+    // a neighbour of another size is left out, not an error
+    let small = awam::Image {
+        width: 8,
+        height: 8,
+        color: vec![vec![0.5; 64]; 3],
+        alpha: None,
+        transfer: awam::Transfer::Linear,
+    };
+    let other = awam::Frame::prepare(&small, &awam::Guides::NONE, &p).unwrap();
+    let t = awam::denoise_temporal(&d.image, &[Some(&other), Some(&frame)], 1, &p).unwrap();
+    assert_eq!(bits(&alone.image), bits(&t.image));
+    // the paper preset filters one image
+    assert!(awam::Frame::prepare(&d.image, &awam::Guides::NONE, &Params::PAPER).is_err());
+}
+
+#[test]
+fn a_still_shot_flickers_less_and_scores_higher() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (spatial, temporal) = (tmp.path().join("s"), tmp.path().join("t"));
+    denoise("static", &spatial, &[]);
+    denoise("static", &temporal, &["--temporal", "2"]);
+    let (ps, fs) = scores("static", &spatial);
+    let (pt, ft) = scores("static", &temporal);
+    eprintln!("spatial {ps:.2?} flicker {fs:.2}; temporal {pt:.2?} flicker {ft:.2}");
+    // measured: flicker 3.78 -> 2.25, mean PSNR 31.67 -> 32.03 dB
+    assert!(ft < 0.7 * fs, "flicker {ft:.2} against {fs:.2} alone");
+    for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pt)) {
+        assert!(b > a, "frame {f}: {b:.2} dB temporal against {a:.2} alone");
+    }
+    let gain = pt.iter().sum::<f64>() / 8.0 - ps.iter().sum::<f64>() / 8.0;
+    assert!(gain > 0.2, "mean gain {gain:.2} dB");
+}
+
+#[test]
+fn a_moving_shot_keeps_its_quality() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (spatial, temporal) = (tmp.path().join("s"), tmp.path().join("t"));
+    denoise("pan", &spatial, &[]);
+    denoise("pan", &temporal, &["--temporal", "2"]);
+    let (ps, _) = scores("pan", &spatial);
+    let (pt, _) = scores("pan", &temporal);
+    eprintln!("spatial {ps:.2?}; temporal {pt:.2?}");
+    // measured: within −0.02 to +0.17 dB of the spatial mode per frame; what moved is
+    // rejected, not smeared (smearing the pan costs over 1 dB)
+    for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pt)) {
+        assert!(
+            *b > a - 0.1,
+            "frame {f}: {b:.2} dB temporal against {a:.2} alone"
+        );
+    }
+}
+
+#[test]
+fn chunks_threads_and_resumes_give_the_same_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    denoise("static", &whole, &["--temporal", "2", "--threads", "1"]);
+    // farm chunks of 3, 3 and 2 frames, each reading the frames beyond its ends
+    let chunked = tmp.path().join("chunked");
+    for frames in ["1001-1003", "1004-1006", "1007-1008"] {
+        denoise(
+            "static",
+            &chunked,
+            &["--temporal", "2", "--frames", frames, "--threads", "2"],
+        );
+    }
+    assert_eq!(bytes_of(&whole), bytes_of(&chunked));
+    // a resumed run writes only what is missing, the same bytes
+    std::fs::remove_file(chunked.join("static.1005.exr")).unwrap();
+    let pattern = seq("static").join("static.####.exr");
+    let o = awam(&[
+        &"denoise",
+        &"--json",
+        &"--skip-existing",
+        &"--temporal",
+        &"2",
+        &pattern,
+        &"--out-dir",
+        &chunked,
+    ]);
+    expect_code(&o, 0);
+    let out = common::stdout(&o);
+    assert_eq!(out.matches("\"status\": \"skipped\"").count(), 7, "{out}");
+    assert_eq!(out.matches("\"status\": \"done\"").count(), 1, "{out}");
+    assert_eq!(bytes_of(&whole), bytes_of(&chunked));
+}
+
+#[test]
+fn an_unreadable_frame_fails_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shot = tmp.path().join("shot");
+    std::fs::create_dir(&shot).unwrap();
+    for f in FRAMES {
+        let name = format!("static.{f}.exr");
+        std::fs::copy(seq("static").join(&name), shot.join(&name)).unwrap();
+    }
+    std::fs::write(shot.join("static.1004.exr"), b"not an exr").unwrap();
+    let out = tmp.path().join("out");
+    let o = awam(&[
+        &"denoise",
+        &"--json",
+        &"--temporal",
+        &"1",
+        &shot.join("static.####.exr"),
+        &"--out-dir",
+        &out,
+    ]);
+    expect_code(&o, 1);
+    let records = common::stdout(&o);
+    assert_eq!(
+        records.matches("\"status\": \"done\"").count(),
+        7,
+        "{records}"
+    );
+    assert_eq!(records.matches("\"status\": \"failed\"").count(), 1);
+    assert!(records.contains("neighbouring frame left out"), "{records}");
+    assert!(!out.join("static.1004.exr").exists());
+    assert_eq!(listing(&out).len(), 7);
+}
+
+#[test]
+fn temporal_needs_the_default_preset_and_its_own_outputs() {
+    let pattern = seq("static").join("static.####.exr");
+    let tmp = tempfile::tempdir().unwrap();
+    let o = awam(&[
+        &"denoise",
+        &"--temporal",
+        &"2",
+        &"--preset",
+        &"paper",
+        &pattern,
+        &"--out-dir",
+        &tmp.path(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        common::stderr(&o).contains("--temporal needs"),
+        "{}",
+        common::stderr(&o)
+    );
+    let o = awam(&[&"denoise", &"--temporal", &"2", &"--in-place", &pattern]);
+    assert!(
+        common::stderr(&o).contains("--in-place"),
+        "{}",
+        common::stderr(&o)
+    );
+    assert!(!o.status.success());
+    let o = awam(&[
+        &"denoise",
+        &"--temporal",
+        &"9",
+        &pattern,
+        &"--out-dir",
+        &tmp.path(),
+    ]);
+    assert!(!o.status.success());
+}
