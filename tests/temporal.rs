@@ -231,3 +231,40 @@ fn temporal_needs_the_default_preset_and_its_own_outputs() {
     ]);
     assert!(!o.status.success());
 }
+
+#[test]
+fn eval_scores_a_sequence_and_its_flicker() {
+    let pattern = seq("static").join("static.####.exr");
+    let reference = seq("static").join("static_ref.exr");
+    let o = awam(&[
+        &"eval",
+        &"--temporal",
+        &"2",
+        &"--json",
+        &"-r",
+        &reference,
+        &pattern,
+    ]);
+    expect_code(&o, 0);
+    let out = common::stdout(&o);
+    let value = |method: &str, key: &str| -> f64 {
+        let at = out.find(&format!("\"method\": \"{method}\"")).unwrap();
+        let rest = &out[at..];
+        let k = rest.find(&format!("\"{key}\": ")).unwrap() + key.len() + 4;
+        let end = rest[k..].find(['}', ',']).unwrap();
+        rest[k..k + end].parse().unwrap()
+    };
+    let (noisy, alone, temporal) = (
+        value("noisy", "flicker"),
+        value("awam", "flicker"),
+        value("awam --temporal 2", "flicker"),
+    );
+    assert!(temporal < alone && alone < noisy, "{out}");
+    // the same numbers as the denoised files score
+    let tmp = tempfile::tempdir().unwrap();
+    denoise("static", tmp.path(), &["--temporal", "2"]);
+    let (psnr, fl) = scores("static", tmp.path());
+    assert!((fl - temporal).abs() < 1e-9, "{fl} against {temporal}");
+    let mean = psnr.iter().sum::<f64>() / 8.0;
+    assert!((mean - value("awam --temporal 2", "mean_psnr")).abs() < 1e-9);
+}

@@ -356,12 +356,20 @@ rounded to 8 bits. relMSE is on linear values (EXR only).\n\
 sigma-space 2,4; nlmeans h 6,10,15,22,32,45 (patch 7, search 21). AWAM-MC is never tuned."
 )]
 pub struct EvalArgs {
-    /// Images to score (the spp level is read from names like shot_0016spp.exr).
+    /// Images to score (the spp level is read from names like shot_0016spp.exr); with
+    /// --temporal, the frames of one sequence (files, folders, frame patterns).
     #[arg(required = true)]
     pub inputs: Vec<PathBuf>,
-    /// The reference (ground-truth) image.
+    /// The reference (ground-truth) image; with --temporal also a frame pattern or a
+    /// template (one reference per frame).
     #[arg(long, short = 'r', value_name = "FILE")]
     pub reference: PathBuf,
+    /// Score the inputs as one sequence, in order: each frame's PSNR and the flicker (mean
+    /// RMS difference of consecutive frames, 8-bit sRGB) of the noisy frames, of awam
+    /// frame by frame, and of awam with --temporal N.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=8),
+          conflicts_with_all = ["methods", "tune", "csv", "plot", "montage"])]
+    pub temporal: Option<u32>,
     /// Denoise each input with these methods (comma-separated, or 'all').
     #[arg(long, value_name = "LIST")]
     pub methods: Option<String>,

@@ -66,7 +66,12 @@ fn name_of(p: &Path) -> String {
     )
 }
 
+mod sequence;
+
 pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
+    if let Some(n) = args.temporal {
+        return sequence::run(args, n as usize);
+    }
     let methods = methods(args)?;
     check_format(&args.reference)?;
     for i in &args.inputs {
