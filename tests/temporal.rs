@@ -268,3 +268,62 @@ fn eval_scores_a_sequence_and_its_flicker() {
     let mean = psnr.iter().sum::<f64>() / 8.0;
     assert!((mean - value("awam --temporal 2", "mean_psnr")).abs() < 1e-9);
 }
+
+/// The mean of the colour channels of an EXR, and its width.
+fn luminance(path: &Path) -> (Vec<f64>, usize) {
+    let d = io::read(path, u64::MAX).unwrap();
+    let n = d.image.width * d.image.height;
+    let nc = d.image.color.len() as f64;
+    let l = (0..n)
+        .map(|i| d.image.color.iter().map(|p| f64::from(p[i])).sum::<f64>() / nc)
+        .collect();
+    (l, d.image.width)
+}
+
+/// The sum of `l` over the 7×7 box around (x, y).
+fn box_sum(l: &[f64], w: usize, (x, y): (usize, usize)) -> f64 {
+    (y - 3..=y + 3)
+        .flat_map(|r| (x - 3..=x + 3).map(move |c| (r, c)))
+        .map(|(r, c)| l[r * w + c])
+        .sum()
+}
+
+#[test]
+fn a_moving_lamp_leaves_no_trail() {
+    let tmp = tempfile::tempdir().unwrap();
+    denoise("pan", tmp.path(), &["--temporal", "2"]);
+    // the lamp in each reference: the brightest pixel below the ceiling light
+    let lamps: Vec<(usize, usize)> = FRAMES
+        .map(|f| {
+            let (l, w) = luminance(&seq("pan").join(format!("pan_ref.{f}.exr")));
+            let h = l.len() / w;
+            let i = (h / 4 * w..l.len())
+                .max_by(|&a, &b| l[a].total_cmp(&l[b]))
+                .unwrap();
+            (i % w, i / w)
+        })
+        .collect();
+    for (k, f) in FRAMES.enumerate() {
+        let (r, w) = luminance(&seq("pan").join(format!("pan_ref.{f}.exr")));
+        let (o, _) = luminance(&tmp.path().join(format!("pan.{f}.exr")));
+        let (want, got) = (box_sum(&r, w, lamps[k]), box_sum(&o, w, lamps[k]));
+        assert!(
+            (got / want - 1.0).abs() < 0.1,
+            "frame {f}: the lamp keeps {:.3} of its energy",
+            got / want
+        );
+        // where the lamp is one and two frames away, no more light than the reference has
+        for j in k.saturating_sub(2)..(k + 3).min(lamps.len()) {
+            let (x, y) = lamps[j];
+            if x.abs_diff(lamps[k].0) < 7 {
+                continue;
+            }
+            let (want, got) = (box_sum(&r, w, (x, y)), box_sum(&o, w, (x, y)));
+            assert!(
+                got < want * 1.1 + 0.5,
+                "frame {f}: {got:.2} of light where frame {} has the lamp, the reference {want:.2}",
+                1001 + j
+            );
+        }
+    }
+}
