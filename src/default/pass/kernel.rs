@@ -15,6 +15,20 @@ pub(crate) struct Offset {
     pub(crate) alpha: f32,
 }
 
+impl Offset {
+    /// The offset (dy, dx) in padded planes of `stride`, `dt` frames away, with the
+    /// spatial weight β^(−√(dx² + dy² + dt²)).
+    fn new(dy: isize, dx: isize, dt: usize, ln_beta: f64, stride: usize) -> Offset {
+        let d = ((dy * dy + dx * dx) as f64 + (dt * dt) as f64).sqrt();
+        Offset {
+            dy,
+            dx,
+            index: dy * stride as isize + dx,
+            alpha: (-d * ln_beta).exp() as f32,
+        }
+    }
+}
+
 /// The rings of a window (Chebyshev distance 1, 2, …) for padded planes of `stride`.
 pub(crate) fn rings(max_radius: usize, beta: f64, stride: usize) -> Vec<Vec<Offset>> {
     let ln_beta = beta.ln();
@@ -24,13 +38,7 @@ pub(crate) fn rings(max_radius: usize, beta: f64, stride: usize) -> Vec<Vec<Offs
             for dy in -r..=r {
                 for dx in -r..=r {
                     if dy.abs().max(dx.abs()) == r {
-                        let d = ((dy * dy + dx * dx) as f64).sqrt();
-                        ring.push(Offset {
-                            dy,
-                            dx,
-                            index: dy * stride as isize + dx,
-                            alpha: (-d * ln_beta).exp() as f32,
-                        });
+                        ring.push(Offset::new(dy, dx, 0, ln_beta, stride));
                     }
                 }
             }
@@ -49,13 +57,7 @@ pub(crate) fn frame_offsets(dt: usize, beta: f64, stride: usize, max_radius: usi
     let mut block = Vec::with_capacity(9);
     for dy in -r..=r {
         for dx in -r..=r {
-            let d = ((dy * dy + dx * dx) as f64 + (dt * dt) as f64).sqrt();
-            block.push(Offset {
-                dy,
-                dx,
-                index: dy * stride as isize + dx,
-                alpha: (-d * ln_beta).exp() as f32,
-            });
+            block.push(Offset::new(dy, dx, dt, ln_beta, stride));
         }
     }
     block
