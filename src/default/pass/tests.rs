@@ -14,6 +14,7 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
         inv_sigma,
         features,
         regression,
+        others,
         size: (width, height),
         window: (window, max_window),
     } = case;
@@ -49,7 +50,54 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
             let mut sdd = vec![0f64; nc];
             let mut sdx = vec![0f64; nc];
             let mut first_ring_d = vec![0f64; nc];
-            for r in 1..=(max_window / 2) as isize {
+            // the other frames' 3×3 blocks, after the initial window (at least its first
+            // ring) and before any growth
+            let max_r = (max_window / 2) as isize;
+            let others_at = ((window / 2).max(1) as isize).min(max_r);
+            let add_others = |w: &mut f64,
+                              w2: &mut f64,
+                              acc: &mut [f64],
+                              sd: &mut [f64],
+                              sdd: &mut [f64],
+                              sdx: &mut [f64]| {
+                for o in others {
+                    let r = max_r.min(1);
+                    for dy in -r..=r {
+                        for dx in -r..=r {
+                            let (ny, nx) = (y as isize + dy, x as isize + dx);
+                            if ny < 0 || nx < 0 || ny >= height as isize || nx >= width as isize {
+                                continue;
+                            }
+                            let j = ny as usize * width + nx as usize;
+                            let dist: f64 = (0..nc)
+                                .map(|c| f64::from((o.guide[c][j] - guide[c][i]).abs()))
+                                .sum();
+                            let fdist: f64 = features
+                                .iter()
+                                .zip(&o.features)
+                                .map(|(f, of)| f64::from((of[j] - f[i]).abs()))
+                                .sum();
+                            let d = ((dy * dy + dx * dx) as f64 + (o.dt * o.dt) as f64).sqrt();
+                            let wn = p.beta.powf(-d) * (-dist * s - fdist).exp();
+                            *w += wn;
+                            *w2 += wn * wn;
+                            for c in 0..nc {
+                                acc[c] += wn * f64::from(o.values[c][j]);
+                                if regression.is_some() {
+                                    let d = f64::from(o.features[c][j] - features[c][i]);
+                                    sd[c] += wn * d;
+                                    sdd[c] += wn * d * d;
+                                    sdx[c] += wn * d * f64::from(o.values[c][j]);
+                                }
+                            }
+                        }
+                    }
+                }
+            };
+            for r in 1..=max_r {
+                if r == others_at + 1 {
+                    add_others(&mut w, &mut w2, &mut acc, &mut sd, &mut sdd, &mut sdx);
+                }
                 if r > (window / 2) as isize && w * w >= p.min_clean as f64 * w2 {
                     break;
                 }
@@ -86,6 +134,9 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
                     }
                 }
             }
+            if others_at == max_r {
+                add_others(&mut w, &mut w2, &mut acc, &mut sd, &mut sdd, &mut sdx);
+            }
             for c in 0..nc {
                 out[c][i] = match regression {
                     None => (acc[c] / w) as f32,
@@ -113,8 +164,18 @@ struct Case {
     features: Vec<Vec<f32>>,
     /// The albedo regression (the first three feature planes are then the albedo).
     regression: Option<Regression>,
+    /// Neighbouring frames (temporal filtering).
+    others: Vec<OtherCase>,
     size: (usize, usize),
     window: (usize, usize),
+}
+
+/// A neighbouring frame's planes, unpadded, and how many frames away it is.
+struct OtherCase {
+    values: Vec<Vec<f32>>,
+    guide: Vec<Vec<f32>>,
+    features: Vec<Vec<f32>>,
+    dt: usize,
 }
 
 /// Runs a pass on `isa`, returning the planes (unfinished) and the noisy mask.
@@ -132,13 +193,28 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
         padded(&case.guide),
         padded(&case.features),
     );
+    let others: Vec<[Vec<Padded>; 3]> = case
+        .others
+        .iter()
+        .map(|o| [padded(&o.values), padded(&o.guide), padded(&o.features)])
+        .collect();
+    let other_inputs: Vec<OtherInput> = others
+        .iter()
+        .zip(&case.others)
+        .map(|([values, guide, features], o)| OtherInput {
+            values,
+            guide,
+            features,
+            dt: o.dt,
+        })
+        .collect();
     let input = PassInput {
         regression: case.regression,
         values: &values,
         z: &case.z,
         inv_sigma: &case.inv_sigma,
         features: &features,
-        others: &[],
+        others: &other_inputs,
         width,
         height,
     };
@@ -182,14 +258,23 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
             ridge: 0.05,
             blend: 0.4,
         });
-        for (m, regression) in [
+        let cases = [
             (0, None),
             (3, None),
             (6, None),
             (3, regression),
             (6, regression),
-        ] {
+        ];
+        for (frames, (m, regression)) in [0, 2].into_iter().flat_map(|f| cases.map(|c| (f, c))) {
             let values = planes(width, height, 3, seed);
+            let others = (1..=frames)
+                .map(|k| OtherCase {
+                    values: planes(width, height, 3, seed + 400 + k as u64),
+                    guide: planes(width, height, 3, seed + 500 + k as u64),
+                    features: planes(width, height, m, seed + 600 + k as u64),
+                    dt: k,
+                })
+                .collect();
             let case = Case {
                 z: values
                     .iter()
@@ -203,6 +288,7 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                     .collect(),
                 features: planes(width, height, m, seed + 300),
                 regression,
+                others,
                 size,
                 window,
             };
@@ -212,7 +298,7 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                 for (i, (g, w)) in got.iter().zip(want).enumerate() {
                     assert!(
                         (g - w).abs() <= 1e-4 * w.abs().max(1e-3),
-                        "seed {seed}, {m} features, {regression:?}, plane {c} pixel {i}: {g} against {w}"
+                        "seed {seed}, {frames} other frames, {m} features, {regression:?}, plane {c} pixel {i}: {g} against {w}"
                     );
                 }
             }
