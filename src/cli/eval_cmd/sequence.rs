@@ -96,10 +96,12 @@ pub(super) fn run(args: &EvalArgs, n: usize) -> anyhow::Result<ExitCode> {
     let mut alone = Vec::new();
     let mut prepared = Vec::new();
     for r in &read {
-        let out = crate::denoise_guided(&r.decoded.image, &r.passes.guides, &params)
+        let frame = Frame::prepare(&r.decoded.image, &r.passes.guides, &params)
             .with_context(|| format!("can't denoise {}", r.item.input.display()))?;
+        // a frame with no neighbour is denoise_guided's result, bit for bit
+        let out = crate::denoise_temporal(&r.decoded.image, &[Some(&frame)], 0, &params)?;
         alone.push((out.image, storage(r)));
-        prepared.push(Frame::prepare(&r.decoded.image, &r.passes.guides, &params)?);
+        prepared.push(frame);
     }
     let mut temporal = Vec::new();
     for (i, r) in read.iter().enumerate() {
