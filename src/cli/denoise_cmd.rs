@@ -52,6 +52,9 @@ enum Status {
     Failed(String),
     /// Ended by a stop signal before its output was written (its partial files removed).
     Stopped(String),
+    /// Its output was complete when a stop signal came, before its result was recorded: done,
+    /// with this note in place of the numbers.
+    Written(String),
 }
 
 fn templated(value: &str, many: bool) -> bool {
@@ -520,6 +523,7 @@ fn record_of(input: &Path, output: &Path, status: &Status) -> String {
         Status::Skipped => ("skipped", "null".to_string()),
         Status::Failed(e) => ("failed", json_str(e)),
         Status::Stopped(e) => ("stopped", json_str(e)),
+        Status::Written(_) => ("done", "null".to_string()),
     };
     let fields: [String; 11] = match status {
         Status::Done {
@@ -546,6 +550,7 @@ fn record_of(input: &Path, output: &Path, status: &Status) -> String {
     let [w, h, noisy, ff, nf, neg, secs, memory, passes, clamped, neighbours] = fields;
     let notes = match status {
         Status::Done { notes, .. } => notes.iter().map(|n| json_str(n)).collect::<Vec<_>>(),
+        Status::Written(note) => vec![json_str(note)],
         _ => Vec::new(),
     };
     let notes = format!("[{}]", notes.join(", "));
@@ -576,6 +581,7 @@ fn line(job: &Job, status: &Status, method: &Method) -> String {
         Status::Skipped => format!("awam: {input}: skipped, {output} is complete"),
         Status::Failed(e) => format!("awam: error: {e}"),
         Status::Stopped(e) => format!("awam: {input}: {e}"),
+        Status::Written(note) => format!("awam: {input} -> {output}: done; {note}"),
     };
     if let Status::Done {
         notes,
@@ -626,37 +632,70 @@ struct Progress {
 }
 
 impl Progress {
-    /// On a stop signal (the temporary files already removed): a `stopped` record for each
-    /// frame that was running (with `--json`) and a line saying what was done.
+    /// On a stop signal (the temporary files already removed, and no output can be
+    /// renamed into place any more): the records and the line of [`stop_report`], printed.
+    /// The lock of the phases is kept until the process exits, so that a frame finishing
+    /// meanwhile prints nothing more.
     fn stopped(&self, why: &str) {
         let phases = self.phases.lock().unwrap_or_else(|e| e.into_inner());
-        let reason = format!("{why} before the frame was finished; its partial files were removed");
+        let (records, line) =
+            stop_report(&phases, &self.names, self.json, why, io::atomic::committed);
         let mut out = std::io::stdout().lock();
-        for (phase, (input, output)) in phases.iter().zip(&self.names) {
-            if *phase == Phase::Running && self.json {
-                let _ = writeln!(
-                    out,
-                    "{}",
-                    record_of(input, output, &Status::Stopped(reason.clone()))
-                );
-            }
-        }
+        let _ = out.write_all(records.as_bytes());
         let _ = out.flush();
-        let count = |p: Phase| phases.iter().filter(|&&q| q == p).count();
-        if phases.len() == 1 {
-            eprintln!("awam: {why}; no partial file is left");
+        eprintln!("{line}");
+        std::mem::forget(phases);
+    }
+}
+
+/// What a stop signal says about a batch in `phases`: a record for each frame that was
+/// running (with `json`), and the line for standard error. A running frame whose output is
+/// `committed` (renamed into place before the signal) was finished, only not yet recorded:
+/// it is reported done, as a rerun with `--skip-existing` will find it.
+fn stop_report(
+    phases: &[Phase],
+    names: &[(PathBuf, PathBuf)],
+    json: bool,
+    why: &str,
+    committed: impl Fn(&Path) -> bool,
+) -> (String, String) {
+    let reason = format!("{why} before the frame was finished; its partial files were removed");
+    let mut phases = phases.to_vec();
+    let mut records = String::new();
+    for (phase, (input, output)) in phases.iter_mut().zip(names) {
+        if *phase != Phase::Running {
+            continue;
+        }
+        let status = if committed(output) {
+            *phase = Phase::Done;
+            Status::Written(format!(
+                "{why} after the output was written, before its numbers were recorded"
+            ))
         } else {
-            eprintln!(
-                "awam: {why}: {} frames: {} done, {} skipped, {} failed, {} stopped, {} not started; no partial file is left (rerun with --skip-existing to finish)",
-                phases.len(),
-                count(Phase::Done),
-                count(Phase::Skipped),
-                count(Phase::Failed),
-                count(Phase::Running),
-                count(Phase::Waiting)
-            );
+            Status::Stopped(reason.clone())
+        };
+        if json {
+            records.push_str(&record_of(input, output, &status));
+            records.push('\n');
         }
     }
+    let count = |p: Phase| phases.iter().filter(|&&q| q == p).count();
+    let line = if phases.len() == 1 && phases[0] == Phase::Done {
+        format!("awam: {why} after {} was written", names[0].1.display())
+    } else if phases.len() == 1 {
+        format!("awam: {why}; no partial file is left")
+    } else {
+        format!(
+            "awam: {why}: {} frames: {} done, {} skipped, {} failed, {} stopped, {} not started; no partial file is left (rerun with --skip-existing to finish)",
+            phases.len(),
+            count(Phase::Done),
+            count(Phase::Skipped),
+            count(Phase::Failed),
+            count(Phase::Running),
+            count(Phase::Waiting)
+        )
+    };
+    (records, line)
 }
 
 /// Output of progress and records, from whichever thread finishes a frame.
@@ -683,7 +722,7 @@ impl Reporter {
             .lock()
             .unwrap_or_else(|e| e.into_inner());
         phases[index] = match status {
-            Status::Done { .. } => Phase::Done,
+            Status::Done { .. } | Status::Written(_) => Phase::Done,
             Status::Skipped => Phase::Skipped,
             Status::Failed(_) | Status::Stopped(_) => Phase::Failed,
         };
@@ -871,6 +910,62 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_stop_reports_a_running_frame_whose_output_is_complete_as_done() {
+        let names: Vec<(PathBuf, PathBuf)> = (1..=4)
+            .map(|i| (format!("in.{i}.exr").into(), format!("out.{i}.exr").into()))
+            .collect();
+        let phases = [Phase::Done, Phase::Running, Phase::Running, Phase::Waiting];
+        let committed = |p: &Path| p == Path::new("out.1.exr") || p == Path::new("out.2.exr");
+        let (records, line) = stop_report(&phases, &names, true, "terminated (SIGTERM)", committed);
+        let records: Vec<&str> = records.lines().collect();
+        assert_eq!(records.len(), 2, "{records:?}");
+        assert!(
+            records[0].contains("\"output\": \"out.2.exr\""),
+            "{}",
+            records[0]
+        );
+        assert!(
+            records[0].contains("\"status\": \"done\""),
+            "{}",
+            records[0]
+        );
+        assert!(
+            records[0].contains("after the output was written"),
+            "{}",
+            records[0]
+        );
+        assert!(
+            records[1].contains("\"output\": \"out.3.exr\""),
+            "{}",
+            records[1]
+        );
+        assert!(
+            records[1].contains("\"status\": \"stopped\""),
+            "{}",
+            records[1]
+        );
+        assert!(
+            line.contains("4 frames: 2 done, 0 skipped, 0 failed, 1 stopped, 1 not started"),
+            "{line}"
+        );
+        // without --json, only the line
+        let (records, _) = stop_report(&phases, &names, false, "interrupted", committed);
+        assert!(records.is_empty());
+        // a single frame
+        let one = &names[1..2];
+        let (_, line) = stop_report(&[Phase::Running], one, false, "interrupted", committed);
+        assert_eq!(line, "awam: interrupted after out.2.exr was written");
+        let (_, line) = stop_report(
+            &[Phase::Running],
+            &names[2..3],
+            false,
+            "interrupted",
+            committed,
+        );
+        assert_eq!(line, "awam: interrupted; no partial file is left");
+    }
 
     #[test]
     fn the_summary_line_and_record_name_the_passes_and_the_clamp_count() {

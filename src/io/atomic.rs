@@ -15,6 +15,10 @@ use std::sync::{Mutex, MutexGuard};
 static PENDING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 static STOPPED: AtomicBool = AtomicBool::new(false);
+/// The paths (as the callers named them) whose new file this process has renamed into
+/// place. A path is added under the `PENDING` lock, in the same step as its rename, so an
+/// interrupt that holds that lock sees every file that is complete.
+static COMMITTED: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
 /// The temporary name used while writing `path`: hidden, in the same folder, unique per
 /// process and call, ending in `.awam-tmp`.
@@ -79,7 +83,19 @@ pub fn write_with_fixup(
         if let Some(perm) = replaced {
             let _ = fs::set_permissions(&tmp, perm);
         }
+        // The rename is the commit: done under the lock, and only if no interrupt came
+        // first, so that an interrupt sees the file either still temporary (and removes
+        // it) or complete and recorded in `COMMITTED` (and reports its frame done).
+        let pending = PENDING.lock().unwrap_or_else(|e| e.into_inner());
+        if STOPPED.load(Ordering::SeqCst) {
+            return Err(Error::Interrupted);
+        }
         fs::rename(&tmp, &dest)?;
+        COMMITTED
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(path.to_path_buf());
+        drop(pending);
         Ok(())
     })();
     if result.is_err() {
@@ -165,6 +181,17 @@ fn open_error(dest: &Path, e: io::Error) -> Error {
     }
 }
 
+/// Whether this process has written `path` (named as it was given to a write) completely:
+/// its new file was renamed into place. For an interrupt handler holding the lock of
+/// [`stop`], the answer cannot change any more.
+pub fn committed(path: &Path) -> bool {
+    COMMITTED
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .iter()
+        .any(|p| p == path)
+}
+
 /// For an interrupt handler: stops new writes, removes every temporary file still being
 /// written and returns the lock, to be held until the process exits, so that no new
 /// temporary file can appear.
@@ -203,7 +230,12 @@ mod tests {
         assert!(r.is_err());
         assert_eq!(fs::read(&p).unwrap(), b"old");
         assert_eq!(fs::read_dir(&d).unwrap().count(), 1);
+        assert!(!committed(&p), "a failed write is not complete");
         write_with(&p, |w| Ok(w.write_all(b"new")?)).unwrap();
+        assert!(
+            committed(&p),
+            "a finished write is recorded with its rename"
+        );
         assert_eq!(fs::read(&p).unwrap(), b"new");
         assert_eq!(fs::read_dir(&d).unwrap().count(), 1);
         fs::remove_dir_all(d).unwrap();
