@@ -113,8 +113,9 @@ impl Frame {
 /// (docs/algorithm.md section 5): `frames[centre]` is `input` [prepared](Frame::prepare),
 /// and each other entry the frame that many places away in the sequence, or `None` where
 /// there is none (before the first frame, after the last, or one that could not be read).
-/// Each neighbour's samples are weighed like the window's own, by how well they match
-/// the frame's guide (and passes), so what moved is not averaged in. A neighbour whose
+/// Each neighbour is moved onto the frame by the motion its picture shows, averaged in
+/// where it then matches, and lends its samples to the second pass weighed like the
+/// window's own, so what moved is not averaged in. A neighbour whose
 /// size, colour channels, render passes or parameters differ from `input`'s is left out;
 /// [`Summary::neighbour_frames`] says how many were used. With no neighbour the result
 /// is [`denoise_guided`]'s, bit for bit.
@@ -153,5 +154,5 @@ pub fn denoise_temporal(
             (i != centre && f.params == *params).then(|| (&f.prepared, i.abs_diff(centre)))
         })
         .collect();
-    default::finish(input, &me.prepared, &others, params)
+    default::finish_temporal(input, &me.prepared, &others, params)
 }

@@ -98,13 +98,17 @@ fn a_still_shot_flickers_less_and_scores_higher() {
     let (ps, fs) = scores("static", &spatial);
     let (pt, ft) = scores("static", &temporal);
     eprintln!("spatial {ps:.2?} flicker {fs:.2}; temporal {pt:.2?} flicker {ft:.2}");
-    // measured: flicker 3.78 -> 2.25, mean PSNR 31.67 -> 32.03 dB
-    assert!(ft < 0.7 * fs, "flicker {ft:.2} against {fs:.2} alone");
+    // measured: flicker 3.78 -> 1.57 (OIDN's: 2.99), mean PSNR 31.67 -> 32.20 dB, every
+    // frame +0.35 dB or more
+    assert!(ft < 0.5 * fs, "flicker {ft:.2} against {fs:.2} alone");
     for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pt)) {
-        assert!(b > a, "frame {f}: {b:.2} dB temporal against {a:.2} alone");
+        assert!(
+            *b > a + 0.2,
+            "frame {f}: {b:.2} dB temporal against {a:.2} alone"
+        );
     }
     let gain = pt.iter().sum::<f64>() / 8.0 - ps.iter().sum::<f64>() / 8.0;
-    assert!(gain > 0.2, "mean gain {gain:.2} dB");
+    assert!(gain > 0.4, "mean gain {gain:.2} dB");
 }
 
 #[test]
@@ -116,11 +120,12 @@ fn a_moving_shot_keeps_its_quality() {
     let (ps, _) = scores("pan", &spatial);
     let (pt, _) = scores("pan", &temporal);
     eprintln!("spatial {ps:.2?}; temporal {pt:.2?}");
-    // measured: within −0.02 to +0.17 dB of the spatial mode per frame; what moved is
-    // rejected, not smeared (smearing the pan costs over 1 dB)
+    // measured: +0.13 to +0.90 dB over the spatial mode per frame (mean 32.03 -> 32.45):
+    // the neighbours are moved onto the frame, and what still differs is rejected, not
+    // smeared (without the motion search its worst frame is 0.34 dB below the spatial mode)
     for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pt)) {
         assert!(
-            *b > a - 0.1,
+            *b > *a,
             "frame {f}: {b:.2} dB temporal against {a:.2} alone"
         );
     }

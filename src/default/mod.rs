@@ -66,6 +66,9 @@ pub(crate) struct Prepared {
     guide: Vec<Padded>,
     firefly_mask: Vec<u8>,
     counts: crate::sanitize::Counts,
+    /// The render passes it was prepared with (temporal filtering prepares the frame's
+    /// accumulation with them again).
+    guides: Guides,
     width: usize,
     height: usize,
 }
@@ -92,7 +95,6 @@ impl Prepared {
 
 /// Stages 3.1–3.5's first pass of `input`, with `p` (already validated).
 pub(crate) fn prepare(input: &Image, guides: &Guides, p: &Params) -> Result<Prepared> {
-    let (w, h) = (input.width, input.height);
     let nc = input.color.len();
     if !(1..=4).contains(&nc) {
         return Err(Error::Unsupported(format!(
@@ -102,13 +104,34 @@ pub(crate) fn prepare(input: &Image, guides: &Guides, p: &Params) -> Result<Prep
     let pad = p.max_window / 2;
     // 3.1: linear ÷ exposure, padded for the passes, and z = √ of it
     let (space, entered) = Working::enter(input, pad, p.kappa);
+    prepare_working(space, entered, guides, p, false)
+}
+
+/// Stages 3.2–3.5's first pass of an image already in the working `space`; of an
+/// `accumulated` one (section 5) without the firefly stage.
+fn prepare_working(
+    space: Working,
+    entered: working::Entered,
+    guides: &Guides,
+    p: &Params,
+    accumulated: bool,
+) -> Result<Prepared> {
     let (mut linear, mut z) = (entered.linear, entered.z);
+    let (w, h) = (linear[0].width, linear[0].height);
+    let (nc, pad) = (linear.len(), linear[0].pad);
     // 3.2: one number for the whole image
     let rho = correlation::noise_correlation(&z, w, h);
     // 3.3: a wide pixel filter spreads fireflies into blobs, so the blob test comes in with
     // the correlation
     let (k, blobs) = (p.firefly_k as f32, correlation::blob_weight(rho));
-    let firefly_mask = firefly::replace_fireflies(&mut linear, &mut z, w, h, k, blobs);
+    // an accumulation (section 5) is of frames whose fireflies were replaced already; a
+    // second replacement takes real light from the frames' mean (0.1 dB on both fixture
+    // shots, and more flicker)
+    let firefly_mask = if accumulated {
+        vec![0u8; w * h]
+    } else {
+        firefly::replace_fireflies(&mut linear, &mut z, w, h, k, blobs)
+    };
     // 3.4: ... and damps the stride-one differences the noise level is measured by
     let gain = correlation::noise_gain(rho);
     let mut inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
@@ -163,6 +186,7 @@ pub(crate) fn prepare(input: &Image, guides: &Guides, p: &Params) -> Result<Prep
         guide,
         firefly_mask,
         counts: entered.counts,
+        guides: guides.clone(),
         width: w,
         height: h,
     })
@@ -230,6 +254,70 @@ impl<'a> InCentreUnits<'a> {
     }
 }
 
+/// The neighbours of `others` (frame, how many frames away) that [`Prepared::matches`]
+/// `centre`, in its units.
+fn in_centre_units<'a>(
+    centre: &'a Prepared,
+    others: &'a [(&'a Prepared, usize)],
+) -> impl Iterator<Item = InCentreUnits<'a>> + 'a {
+    others
+        .iter()
+        .filter(|(o, dt)| *dt > 0 && centre.matches(o))
+        .map(|&(o, dt)| InCentreUnits::new(centre, o, dt))
+}
+
+/// Temporal filtering (section 5) of `centre`, a frame prepared from `input`, with `others`
+/// (frame, how many frames away) that [`Prepared::matches`] it: each neighbour moved onto
+/// the centre, the frames' working values accumulated where their first-pass results
+/// match, that accumulation taken through the stages again, and its second pass given the
+/// moved neighbours' samples too. With no neighbour, [`finish`].
+pub(crate) fn finish_temporal(
+    input: &Image,
+    centre: &Prepared,
+    others: &[(&Prepared, usize)],
+    p: &Params,
+) -> Result<Denoised> {
+    let converted: Vec<InCentreUnits> = in_centre_units(centre, others)
+        .map(|o| o.moved_onto(centre))
+        .collect();
+    if converted.is_empty() {
+        return finish(input, centre, &[], p);
+    }
+    let neighbours: Vec<(&[Padded], &[Padded], usize)> = converted
+        .iter()
+        .map(|o| (&o.values[..], &o.guide[..], o.dt))
+        .collect();
+    let linear = temporal::accumulated(centre, &neighbours, centre.space.kappa());
+    let z = linear.iter().map(Padded::sqrt_unpadded).collect();
+    let entered = working::Entered {
+        linear,
+        z,
+        counts: centre.counts,
+    };
+    let mut acc = prepare_working(centre.space.clone(), entered, &centre.guides, p, true)?;
+    acc.firefly_mask = centre.firefly_mask.clone();
+    let mut out = second_pass(input, &acc, &converted, p)?;
+    out.summary.neighbour_frames = converted.len();
+    Ok(out)
+}
+
+impl InCentreUnits<'_> {
+    /// The neighbour moved onto the centre: every plane warped by the motion its first-pass
+    /// result shows against the centre's.
+    fn moved_onto(self, centre: &Prepared) -> InCentreUnits<'static> {
+        let m = temporal::motion(&centre.guide, &self.guide, self.dt);
+        let warp = |planes: &[Padded]| {
+            Planes::Scaled(planes.iter().map(|pl| temporal::warped(pl, &m)).collect())
+        };
+        InCentreUnits {
+            values: warp(&self.values),
+            guide: warp(&self.guide),
+            features: warp(&self.features),
+            dt: self.dt,
+        }
+    }
+}
+
 /// The second pass (3.5) of `centre`, a frame prepared from `input`, taking samples also
 /// from `others` (frame, how many frames away) that [`Prepared::matches`] it (section 5); the
 /// result back to the input's values.
@@ -239,13 +327,19 @@ pub(crate) fn finish(
     others: &[(&Prepared, usize)],
     p: &Params,
 ) -> Result<Denoised> {
+    let converted: Vec<InCentreUnits> = in_centre_units(centre, others).collect();
+    second_pass(input, centre, &converted, p)
+}
+
+/// The second pass of [`finish`], with the neighbours already in the centre's units.
+fn second_pass(
+    input: &Image,
+    centre: &Prepared,
+    converted: &[InCentreUnits],
+    p: &Params,
+) -> Result<Denoised> {
     let (w, h) = (centre.width, centre.height);
     let nc = centre.values.len();
-    let converted: Vec<InCentreUnits> = others
-        .iter()
-        .filter(|(o, dt)| *dt > 0 && centre.matches(o))
-        .map(|&(o, dt)| InCentreUnits::new(centre, o, dt))
-        .collect();
     let other_inputs: Vec<pass::OtherInput> = converted
         .iter()
         .map(|o| pass::OtherInput {

@@ -51,6 +51,19 @@ impl Padded {
         }
     }
 
+    /// √ of every sample (negatives as 0), without the padding.
+    pub(crate) fn sqrt_unpadded(&self) -> Vec<f32> {
+        let mut out = vec![0f32; self.width * self.height];
+        out.par_chunks_exact_mut(self.width)
+            .zip(self.rows().into_par_iter())
+            .for_each(|(o, r)| {
+                o.iter_mut()
+                    .zip(r)
+                    .for_each(|(o, &v)| *o = v.max(0.0).sqrt())
+            });
+        out
+    }
+
     /// The image's rows.
     pub(crate) fn rows(&self) -> Vec<&[f32]> {
         let (pad, width) = (self.pad, self.width);

@@ -1,16 +1,31 @@
-//! Temporal filtering's guide (docs/algorithm.md section 5): the second pass of a frame of a
-//! sequence compares every sample, its own frame's and its neighbours', with a guide
-//! that is the mean of the frames' first-pass results where they match the centre's.
+//! Temporal filtering (docs/algorithm.md section 5): what a frame of a sequence takes from
+//! its neighbours before its second pass.
 //!
-//! Each frame's first pass leaves its own residual, independent of its neighbours'; a
-//! guide from one frame alone makes samples from other frames look less alike than they
-//! are, and its residual passes into the output as flicker. Merged where they match (the
-//! same photometric weight as the passes', exp(−L1 distance / (σ_I · noise))), the guide
-//! is cleaner on what stands still and stays the centre's own where something moved.
+//! - [`motion`] and [`warped`]: each neighbour moved onto the frame, per 8×8 tile, by the
+//!   displacement that best matches the two frames' first-pass results.
+//! - [`accumulated`]: the frame's working values averaged with its moved neighbours' where
+//!   their first-pass results match over a 3×3 patch, so that what moved, or was misplaced,
+//!   adds nothing.
+//! - [`merged_guide`]: the second pass's guide, the first-pass results merged alike. Each
+//!   frame's first pass leaves its own residual; a guide from one frame alone makes
+//!   samples from other frames look less alike than they are, and its residual passes into
+//!   the output as flicker.
 
 use super::pass::exp_neg;
 use super::planes::Padded;
 use rayon::prelude::*;
+
+/// Row y of every plane of `planes` (of one size), for each y.
+fn rows_across(planes: &mut [Padded]) -> Vec<Vec<&mut [f32]>> {
+    let h = planes.first().map_or(0, |p| p.height);
+    let mut rows: Vec<Vec<&mut [f32]>> = (0..h).map(|_| Vec::with_capacity(planes.len())).collect();
+    for plane in planes.iter_mut() {
+        for (y, r) in plane.rows_mut().into_iter().enumerate() {
+            rows[y].push(r);
+        }
+    }
+    rows
+}
 
 /// The centre's first-pass result `centre` merged with its neighbours' (`others`, each as
 /// many planes as `centre`, padded alike) pixel by pixel: each neighbour weighs
@@ -24,37 +39,438 @@ pub(crate) fn merged_guide(
     let nc = centre.len();
     let mut out: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
     let stride = centre[0].stride;
-    let mut rows: Vec<Vec<&mut [f32]>> = (0..h).map(|_| Vec::with_capacity(nc)).collect();
-    for plane in out.iter_mut() {
-        for (y, r) in plane.rows_mut().into_iter().enumerate() {
-            rows[y].push(r);
+    rows_across(&mut out)
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(y, mut row)| {
+            let base = (y + pad) * stride + pad;
+            let mut sum = vec![0f32; nc];
+            for x in 0..w {
+                let i = base + x;
+                let s = inv_sigma[y * w + x];
+                for (c, v) in sum.iter_mut().enumerate() {
+                    *v = centre[c].data[i];
+                }
+                let mut total = 1f32;
+                for o in others {
+                    let mut d = 0f32;
+                    for c in 0..nc {
+                        d += (o[c].data[i] - centre[c].data[i]).abs();
+                    }
+                    let wt = exp_neg(d * s);
+                    total += wt;
+                    for (c, v) in sum.iter_mut().enumerate() {
+                        *v += wt * o[c].data[i];
+                    }
+                }
+                for (c, r) in row.iter_mut().enumerate() {
+                    r[x] = sum[c] / total;
+                }
+            }
+        });
+    out
+}
+
+/// Side of the square tiles motion is estimated for, in pixels.
+const TILE: usize = 8;
+/// Downsampling factor of the coarse level of the motion search.
+const COARSE: usize = 4;
+/// How far the search reaches, per frame of distance and at most.
+const REACH_PER_FRAME: usize = 3;
+/// See [`REACH_PER_FRAME`].
+const MAX_REACH: usize = 16;
+/// A displacement is taken only where it matches at least this much better than none (its
+/// cost below this fraction of no displacement's): in flat regions the first-pass residual
+/// makes some displacement match slightly better by chance (58% of the tiles of the still
+/// fixture shot at 0.98, 1% at 0.7), and each such jitter is flicker.
+const STILL_BIAS: f32 = 0.7;
+/// A displacement's cost is raised by this fraction per pixel of its length, so that of
+/// near-equal matches the shortest wins.
+const LENGTH_COST: f32 = 0.01;
+
+/// The sum over colour channels of `planes` (padded alike), unpadded.
+fn luma(planes: &[Padded]) -> Vec<f32> {
+    let w = planes[0].width;
+    let mut out = vec![0f32; w * planes[0].height];
+    for p in planes {
+        for (o, r) in out.chunks_exact_mut(w).zip(p.rows()) {
+            o.iter_mut().zip(r).for_each(|(o, v)| *o += v);
         }
     }
-    rows.into_par_iter().enumerate().for_each(|(y, mut row)| {
-        let base = (y + pad) * stride + pad;
-        let mut sum = vec![0f32; nc];
+    out
+}
+
+/// `img` (w × h) box-downsampled by `f` (the partial blocks at the right and bottom
+/// averaged over what they hold), with its size.
+fn downsampled(img: &[f32], w: usize, h: usize, f: usize) -> (Vec<f32>, usize, usize) {
+    let (cw, ch) = (w.div_ceil(f), h.div_ceil(f));
+    let mut sum = vec![0f32; cw * ch];
+    let mut n = vec![0f32; cw * ch];
+    for y in 0..h {
         for x in 0..w {
-            let i = base + x;
-            let s = inv_sigma[y * w + x];
-            for (c, v) in sum.iter_mut().enumerate() {
-                *v = centre[c].data[i];
+            sum[(y / f) * cw + x / f] += img[y * w + x];
+            n[(y / f) * cw + x / f] += 1.0;
+        }
+    }
+    sum.iter_mut().zip(&n).for_each(|(s, n)| *s /= n);
+    (sum, cw, ch)
+}
+
+/// One image of a motion search: samples, width, height.
+type Level<'a> = (&'a [f32], usize, usize);
+
+/// Σ |a(p) − b(p + d)| over the square of side `side` with its corner at `at`, coordinates
+/// clamped to the image; once the sum of whole rows reaches `bound`, that sum (the square
+/// can no longer win).
+fn cost(
+    a: Level,
+    b: &[f32],
+    at: (isize, isize),
+    side: isize,
+    d: (isize, isize),
+    bound: f32,
+) -> f32 {
+    let (a, w, h) = a;
+    let inside =
+        |x: isize, y: isize| x >= 0 && y >= 0 && x + side <= w as isize && y + side <= h as isize;
+    let cl = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+    let mut c = 0f32;
+    if inside(at.0, at.1) && inside(at.0 + d.0, at.1 + d.1) {
+        let n = side as usize;
+        for y in at.1..at.1 + side {
+            let ra = &a[y as usize * w + at.0 as usize..][..n];
+            let rb = &b[(y + d.1) as usize * w + (at.0 + d.0) as usize..][..n];
+            // four lanes, so that the loop vectorises; the same order every time
+            let mut lanes = [0f32; 4];
+            for (i, (p, q)) in ra.iter().zip(rb).enumerate() {
+                lanes[i % 4] += (p - q).abs();
             }
-            let mut total = 1f32;
-            for o in others {
-                let mut d = 0f32;
-                for c in 0..nc {
-                    d += (o[c].data[i] - centre[c].data[i]).abs();
-                }
-                let wt = exp_neg(d * s);
-                total += wt;
-                for (c, v) in sum.iter_mut().enumerate() {
-                    *v += wt * o[c].data[i];
-                }
-            }
-            for (c, r) in row.iter_mut().enumerate() {
-                r[x] = sum[c] / total;
+            c += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+            if c >= bound {
+                return c;
             }
         }
-    });
+        return c;
+    }
+    for y in at.1..at.1 + side {
+        let (ya, yb) = (cl(y, h) * w, cl(y + d.1, h) * w);
+        for x in at.0..at.0 + side {
+            c += (a[ya + cl(x, w)] - b[yb + cl(x + d.0, w)]).abs();
+        }
+        if c >= bound {
+            return c;
+        }
+    }
+    c
+}
+
+/// The best of `candidates` for the square at `at`: the lowest cost, raised by
+/// [`LENGTH_COST`] per pixel of length; no displacement unless one is clearly better
+/// ([`STILL_BIAS`]).
+fn best(
+    a: Level,
+    b: &[f32],
+    at: (isize, isize),
+    side: isize,
+    candidates: impl Iterator<Item = (isize, isize)>,
+) -> (isize, isize) {
+    let mut top = (
+        (0, 0),
+        cost(a, b, at, side, (0, 0), f32::INFINITY) * STILL_BIAS,
+    );
+    for d in candidates {
+        let raise = 1.0 + LENGTH_COST * (d.0.abs() + d.1.abs()) as f32;
+        let c = cost(a, b, at, side, d, top.1 / raise) * raise;
+        if c < top.1 {
+            top = (d, c);
+        }
+    }
+    top.0
+}
+
+/// The motion from the centre to a neighbouring frame `dt` frames away, per tile of
+/// [`TILE`] pixels (row-major, `width.div_ceil(TILE)` tiles a row): the whole-pixel
+/// displacement d that best matches the tile of the centre's first-pass result `centre`
+/// at p with the neighbour's `other` at p + d. It is found on a 4× coarser level over a
+/// 16-pixel square first, then refined within 4 pixels (one coarse step) over a
+/// 12-pixel square.
+pub(crate) fn motion(centre: &[Padded], other: &[Padded], dt: usize) -> Vec<(isize, isize)> {
+    let (w, h) = (centre[0].width, centre[0].height);
+    let (a, b) = (luma(centre), luma(other));
+    let (ca, cw, ch) = downsampled(&a, w, h, COARSE);
+    let (cb, _, _) = downsampled(&b, w, h, COARSE);
+    let reach = (REACH_PER_FRAME * dt + 1).min(MAX_REACH) as isize;
+    let r = (reach + COARSE as isize - 1) / COARSE as isize;
+    let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
+    let (c, t) = (COARSE as isize, TILE as isize);
+    (0..tw * th)
+        .into_par_iter()
+        .map(|i| {
+            let (x, y) = ((i % tw) as isize * t, (i / tw) as isize * t);
+            // coarse: a 32-pixel square around the tile
+            let around = (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)));
+            let at = ((x - 12).div_euclid(c), (y - 12).div_euclid(c));
+            let coarse = best((&ca, cw, ch), &cb, at, 32 / c, around);
+            // fine: a 12-pixel square around the tile, within a coarse step of the coarse
+            // match or of no motion (where repeated structure misled the coarse level)
+            let (bx, by) = (coarse.0 * c, coarse.1 * c);
+            let step = |d: (isize, isize), o: (isize, isize)| {
+                (d.0 - o.0).abs() <= c && (d.1 - o.1).abs() <= c
+            };
+            let from_coarse =
+                (-c..=c).flat_map(move |dy| (-c..=c).map(move |dx| (bx + dx, by + dy)));
+            // around no motion: only what the coarse match's square does not hold
+            let from_still = (-c..=c)
+                .flat_map(move |dy| (-c..=c).map(move |dx| (dx, dy)))
+                .filter(move |&d| !step(d, (bx, by)));
+            let near = from_coarse
+                .chain(from_still)
+                .filter(|d| d.0.abs() <= reach && d.1.abs() <= reach);
+            best((&a, w, h), &b, (x - 2, y - 2), t + 4, near)
+        })
+        .collect()
+}
+
+/// `plane` moved by `motion` (per tile, as [`motion`] gives it): each pixel p takes the
+/// value at p + d of its tile's d, coordinates clamped to the image; the padding zero.
+pub(crate) fn warped(plane: &Padded, motion: &[(isize, isize)]) -> Padded {
+    let (w, h, pad, stride) = (plane.width, plane.height, plane.pad, plane.stride);
+    let tw = w.div_ceil(TILE);
+    let mut out = Padded::zeros(w, h, pad);
+    out.rows_mut()
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let (dx, dy) = motion[(y / TILE) * tw + x / TILE];
+                let xs = (x as isize + dx).clamp(0, w as isize - 1) as usize;
+                let ys = (y as isize + dy).clamp(0, h as isize - 1) as usize;
+                *o = plane.data[(ys + pad) * stride + pad + xs];
+            }
+        });
     out
+}
+
+/// The centre's working values (linear, padded) accumulated with its neighbours' (`others`:
+/// each neighbour's values v^κ, its first-pass result, already moved onto the centre and in
+/// its units, and how many frames away it is) pixel by pixel. A neighbour dt frames away
+/// weighs exp(−dt · D · inv_sigma), D the mean over the 3×3 patch around the pixel of the
+/// L1 distance of its first-pass result to the centre's (a patch, not a pixel: it tells a
+/// misplaced or moving neighbour from the residual better; dt: the farther, the likelier a
+/// match is chance); the centre weighs 1. The padding stays zero.
+pub(crate) fn accumulated(
+    centre: &super::Prepared,
+    others: &[(&[Padded], &[Padded], usize)],
+    kappa: f64,
+) -> Vec<Padded> {
+    let guide = &centre.guide;
+    let (w, h, pad, stride) = (
+        guide[0].width,
+        guide[0].height,
+        guide[0].pad,
+        guide[0].stride,
+    );
+    let nc = guide.len();
+    let inv_sigma = &centre.inv_sigma;
+    let lin = |v: f32| super::working::from_power(v, kappa);
+    let patch = [
+        0,
+        1,
+        2,
+        stride,
+        stride + 1,
+        stride + 2,
+        2 * stride,
+        2 * stride + 1,
+        2 * stride + 2,
+    ];
+    let mut out: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
+    rows_across(&mut out)
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(y, mut row)| {
+            let base = (y + pad) * stride + pad;
+            let mut sum = vec![0f32; nc];
+            for x in 0..w {
+                let i = base + x;
+                // the patch's top left corner (the padding is at least 1: --max-window ≥ 3)
+                let corner = i - stride - 1;
+                for (c, v) in sum.iter_mut().enumerate() {
+                    *v = lin(centre.values[c].data[i]);
+                }
+                let mut total = 1f32;
+                for (values, g, dt) in others {
+                    let mut d = 0f32;
+                    for o in patch {
+                        for c in 0..nc {
+                            d += (g[c].data[corner + o] - guide[c].data[corner + o]).abs();
+                        }
+                    }
+                    let wt = exp_neg(d / 9.0 * inv_sigma[y * w + x] * *dt as f32);
+                    total += wt;
+                    for (c, v) in sum.iter_mut().enumerate() {
+                        *v += wt * lin(values[c].data[i]);
+                    }
+                }
+                for (c, r) in row.iter_mut().enumerate() {
+                    r[x] = sum[c] / total;
+                }
+            }
+        });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::default::testing::planes;
+    use crate::{Guides, Image, Params, Transfer};
+
+    /// A textured image: every tile has structure a shift shows.
+    fn texture(w: usize, h: usize, shift: (isize, isize)) -> Vec<f32> {
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as isize - shift.0, (i / w) as isize - shift.1);
+                let (x, y) = (x as f32, y as f32);
+                // chirps (no period a shift could be mistaken for) of wavelengths from 30
+                // to 100 pixels: smooth at the scale of the coarse level, as a first-pass
+                // result's structure mostly is (where fine repeated texture misleads the
+                // search, the accumulation's weights reject the mismatch)
+                1.0 + 0.5 * (0.06 * x + 0.001 * x * x).sin() * (0.08 * y + 0.0015 * y * y).cos()
+                    + 0.3 * (0.002 * x * y).sin()
+            })
+            .collect()
+    }
+
+    fn padded(plane: &[f32], w: usize, h: usize, pad: usize) -> Vec<Padded> {
+        vec![Padded::map(plane, w, h, pad, |v| v)]
+    }
+
+    #[test]
+    fn the_motion_search_finds_a_shift_and_keeps_a_still_frame_still() {
+        let (w, h) = (64, 48);
+        let centre = padded(&texture(w, h, (0, 0)), w, h, 4);
+        // the neighbour holds at p + d what the centre holds at p
+        for d in [(3, -2), (-7, 5), (0, 0)] {
+            let other = padded(&texture(w, h, d), w, h, 4);
+            let m = motion(&centre, &other, 3);
+            let tw = w.div_ceil(TILE);
+            for (i, got) in m.iter().enumerate() {
+                let (tx, ty) = (i % tw, i / tw);
+                // tiles whose search squares stay inside the image
+                if (1..tw - 1).contains(&tx) && (1..h.div_ceil(TILE) - 1).contains(&ty) {
+                    assert_eq!(*got, d, "tile {tx},{ty}");
+                }
+            }
+            // moved back, the neighbour is the centre
+            let back = warped(&other[0], &m);
+            for y in 8..h - 8 {
+                for x in 8..w - 8 {
+                    let i = (y + 4) * back.stride + 4 + x;
+                    assert_eq!(back.data[i], centre[0].data[i], "at {x},{y}");
+                }
+            }
+        }
+        // a flat frame with independent residual noise does not move
+        let flat = |seed| {
+            let n = &planes(w, h, 1, seed)[0];
+            padded(
+                &n.iter()
+                    .map(|v| 1.0 + 0.01 * v.min(1.0))
+                    .collect::<Vec<_>>(),
+                w,
+                h,
+                4,
+            )
+        };
+        let m = motion(&flat(1), &flat(2), 2);
+        let moved = m.iter().filter(|d| **d != (0, 0)).count();
+        assert!(moved * 20 <= m.len(), "{moved} of {} tiles moved", m.len());
+        // the reach grows with the distance in frames and is capped
+        let far = padded(&texture(w, h, (12, 0)), w, h, 4);
+        let m1 = motion(&centre, &far, 1);
+        assert!(m1.iter().all(|d| d.0.abs() <= 4 && d.1.abs() <= 4));
+        let m4 = motion(&centre, &far, 4);
+        assert_eq!(m4[tw_index(w, 2, 2)], (12, 0));
+    }
+
+    fn tw_index(w: usize, tx: usize, ty: usize) -> usize {
+        ty * w.div_ceil(TILE) + tx
+    }
+
+    /// The accumulation read literally: per pixel, per neighbour, the 3×3 patch distance,
+    /// exp of it, and the weighted mean.
+    fn accumulated_slow(
+        centre: &super::super::Prepared,
+        others: &[(&[Padded], &[Padded], usize)],
+    ) -> Vec<Vec<f32>> {
+        let g = &centre.guide;
+        let (w, h, pad, stride) = (g[0].width, g[0].height, g[0].pad, g[0].stride);
+        let at = |p: &Padded, x: isize, y: isize| {
+            p.data[(y + pad as isize) as usize * stride + (x + pad as isize) as usize] as f64
+        };
+        let nc = g.len();
+        let mut out = vec![vec![0f32; w * h]; nc];
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let mut sum: Vec<f64> = (0..nc).map(|c| at(&centre.values[c], x, y)).collect();
+                let mut total = 1f64;
+                for (values, og, dt) in others {
+                    let mut d = 0f64;
+                    for dy in -1..=1 {
+                        for dx in -1..=1 {
+                            for c in 0..nc {
+                                d += (at(&og[c], x + dx, y + dy) - at(&g[c], x + dx, y + dy)).abs();
+                            }
+                        }
+                    }
+                    let s = centre.inv_sigma[y as usize * w + x as usize] as f64;
+                    let wt = (-(d / 9.0) * s * *dt as f64).exp();
+                    total += wt;
+                    for (c, v) in sum.iter_mut().enumerate() {
+                        *v += wt * at(&values[c], x, y);
+                    }
+                }
+                for c in 0..nc {
+                    out[c][y as usize * w + x as usize] = (sum[c] / total) as f32;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_accumulation_matches_its_slow_twin() {
+        let (w, h) = (29, 21);
+        let p = Params::DEFAULT;
+        let frame = |seed| {
+            let image = Image {
+                width: w,
+                height: h,
+                color: planes(w, h, 3, seed),
+                alpha: None,
+                transfer: Transfer::Linear,
+            };
+            super::super::prepare(&image, &Guides::NONE, &p).unwrap()
+        };
+        let (c, a, b) = (frame(1), frame(2), frame(3));
+        let others: Vec<(&[Padded], &[Padded], usize)> =
+            vec![(&a.values, &a.guide, 1), (&b.values, &b.guide, 2)];
+        let got = accumulated(&c, &others, 1.0);
+        let want = accumulated_slow(&c, &others);
+        for ch in 0..3 {
+            for (i, (g, v)) in got[ch].rows().concat().iter().zip(&want[ch]).enumerate() {
+                assert!(
+                    (g - v).abs() <= 1e-4 * v.abs().max(1.0),
+                    "channel {ch} sample {i}: {g} against {v}"
+                );
+            }
+        }
+        // the same frame twice is itself; a frame unlike it adds nothing
+        let same = accumulated(&c, &[(&c.values, &c.guide, 1)], 1.0);
+        assert_eq!(same[0].data, c.values[0].data);
+        let far: Vec<Padded> = c.guide.iter().map(|g| g.scaled(1e6)).collect();
+        let unlike = accumulated(&c, &[(&a.values, &far, 1)], 1.0);
+        assert_eq!(unlike[1].data, c.values[1].data);
+    }
 }

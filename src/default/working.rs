@@ -19,6 +19,7 @@ use rayon::prelude::*;
 const SANITIZE_WINDOW: usize = 3;
 
 /// The working space of one image.
+#[derive(Clone)]
 pub(crate) struct Working {
     /// The exposure scale: linear values are divided by it.
     scale: f32,

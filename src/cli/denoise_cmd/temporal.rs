@@ -6,7 +6,9 @@
 //!   beyond its ends, so chunks give the same bytes as one run); for inputs without a
 //!   pattern, the inputs next to it in the batch's order.
 //! - Each frame is read and prepared once and kept while a window needs it: at most
-//!   2N + 1 frames are held.
+//!   2N + 1 frames are held, and the working copies of the frame being filtered (its
+//!   neighbours moved onto it, its accumulation); the memory check counts twice 2N + 1
+//!   frames' estimate.
 //! - A neighbour that is missing or can't be read is left out (with a note on the frame
 //!   that wanted it); the first and last frames get one-sided windows. A frame that can't
 //!   be read fails alone.
@@ -98,7 +100,9 @@ pub(super) fn run(
             continue;
         }
         let need = match frame_need(job, method, args) {
-            Ok((need, _)) => need.saturating_mul(places.len() as u64),
+            // the frames in flight, and as many working copies: each neighbour moved onto
+            // the frame, and the frame's accumulation
+            Ok((need, _)) => need.saturating_mul(2 * places.len() as u64),
             Err(e) => {
                 set(Status::Failed(format!("{e:#}")));
                 continue;
