@@ -48,7 +48,7 @@ const FIRST_GUIDE_RADIUS: usize = 1;
 /// (alpha untouched).
 pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised> {
     let frame = prepare(input, guides, p)?;
-    finish(input, &frame, &[], p)
+    finish(input, &frame, p)
 }
 
 /// One frame taken through the default preset's stages up to its second pass: what the
@@ -281,7 +281,7 @@ pub(crate) fn finish_temporal(
         .map(|o| o.moved_onto(centre))
         .collect();
     if converted.is_empty() {
-        return finish(input, centre, &[], p);
+        return finish(input, centre, p);
     }
     let neighbours: Vec<(&[Padded], &[Padded], usize)> = converted
         .iter()
@@ -318,20 +318,14 @@ impl InCentreUnits<'_> {
     }
 }
 
-/// The second pass (3.5) of `centre`, a frame prepared from `input`, taking samples also
-/// from `others` (frame, how many frames away) that [`Prepared::matches`] it (section 5); the
-/// result back to the input's values.
-pub(crate) fn finish(
-    input: &Image,
-    centre: &Prepared,
-    others: &[(&Prepared, usize)],
-    p: &Params,
-) -> Result<Denoised> {
-    let converted: Vec<InCentreUnits> = in_centre_units(centre, others).collect();
-    second_pass(input, centre, &converted, p)
+/// The second pass (3.5) of `centre`, a frame prepared from `input`, alone; the result
+/// back to the input's values.
+pub(crate) fn finish(input: &Image, centre: &Prepared, p: &Params) -> Result<Denoised> {
+    second_pass(input, centre, &[], p)
 }
 
-/// The second pass of [`finish`], with the neighbours already in the centre's units.
+/// The second pass of `centre`, taking samples also from `converted`, neighbouring frames
+/// already in the centre's units (section 5).
 fn second_pass(
     input: &Image,
     centre: &Prepared,
