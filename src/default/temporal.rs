@@ -191,9 +191,9 @@ fn best(
 /// The motion from the centre to a neighbouring frame `dt` frames away, per tile of
 /// [`TILE`] pixels (row-major, `width.div_ceil(TILE)` tiles a row): the whole-pixel
 /// displacement d that best matches the tile of the centre's first-pass result `centre`
-/// at p with the neighbour's `other` at p + d. It is found on a 4× coarser level over a
-/// 16-pixel square first, then refined within 4 pixels (one coarse step) over a
-/// 12-pixel square.
+/// at p with the neighbour's `other` at p + d. It is found on a 4× coarser level over the
+/// 32-pixel square around the tile first, then refined at full resolution over the
+/// 12-pixel square, within 4 pixels (one coarse step) of the coarse match or of no motion.
 pub(crate) fn motion(centre: &[Padded], other: &[Padded], dt: usize) -> Vec<(isize, isize)> {
     let (w, h) = (centre[0].width, centre[0].height);
     let (a, b) = (luma(centre), luma(other));
