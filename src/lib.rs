@@ -86,6 +86,8 @@ pub fn denoise_guided(input: &Image, guides: &Guides, params: &Params) -> Result
 /// it filters this frame or one near it.
 pub struct Frame {
     prepared: default::Prepared,
+    /// The render passes it was prepared with: its accumulation is prepared with them again.
+    guides: Guides,
     params: Params,
 }
 
@@ -104,6 +106,7 @@ impl Frame {
         }
         Ok(Frame {
             prepared: default::prepare(input, guides, params)?,
+            guides: guides.clone(),
             params: *params,
         })
     }
@@ -154,5 +157,5 @@ pub fn denoise_temporal(
             (i != centre && f.params == *params).then(|| (&f.prepared, i.abs_diff(centre)))
         })
         .collect();
-    default::finish_temporal(input, &me.prepared, &others, params)
+    default::finish_temporal(input, &me.guides, &me.prepared, &others, params)
 }

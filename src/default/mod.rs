@@ -66,9 +66,6 @@ pub(crate) struct Prepared {
     guide: Vec<Padded>,
     firefly_mask: Vec<u8>,
     counts: crate::sanitize::Counts,
-    /// The render passes it was prepared with (temporal filtering prepares the frame's
-    /// accumulation with them again).
-    guides: Guides,
     width: usize,
     height: usize,
 }
@@ -186,7 +183,6 @@ fn prepare_working(
         guide,
         firefly_mask,
         counts: entered.counts,
-        guides: guides.clone(),
         width: w,
         height: h,
     })
@@ -266,13 +262,15 @@ fn in_centre_units<'a>(
         .map(|&(o, dt)| InCentreUnits::new(centre, o, dt))
 }
 
-/// Temporal filtering (section 5) of `centre`, a frame prepared from `input`, with `others`
+/// Temporal filtering (section 5) of `centre`, a frame prepared from `input` and its
+/// `guides`, with `others`
 /// (frame, how many frames away) that [`Prepared::matches`] it: each neighbour moved onto
 /// the centre, the frames' working values accumulated where their first-pass results
 /// match, that accumulation taken through the stages again, and its second pass given the
 /// moved neighbours' samples too. With no neighbour, [`finish`].
 pub(crate) fn finish_temporal(
     input: &Image,
+    guides: &Guides,
     centre: &Prepared,
     others: &[(&Prepared, usize)],
     p: &Params,
@@ -294,7 +292,7 @@ pub(crate) fn finish_temporal(
         z,
         counts: centre.counts,
     };
-    let mut acc = prepare_working(centre.space.clone(), entered, &centre.guides, p, true)?;
+    let mut acc = prepare_working(centre.space.clone(), entered, guides, p, true)?;
     acc.firefly_mask = centre.firefly_mask.clone();
     let mut out = second_pass(input, &acc, &converted, p)?;
     out.summary.neighbour_frames = converted.len();
