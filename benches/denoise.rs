@@ -129,6 +129,7 @@ fn guided(c: &mut Criterion) {
             .normal
             .as_ref()
             .map(|n| tiled_planes(n, sw, sh, w, h)),
+        motion: None,
     };
     let mut g = c.benchmark_group("guided");
     g.sample_size(10);

@@ -1,5 +1,6 @@
 //! Feature buffers a renderer writes beside the beauty (albedo, normals), which guide the
-//! default preset's weights (docs/algorithm.md section 4).
+//! default preset's weights (docs/algorithm.md section 4), and its motion vectors, which
+//! temporal filtering follows (section 5).
 
 use crate::error::{Error, Result};
 
@@ -13,6 +14,12 @@ pub struct Guides {
     /// Normals: 3 planes (X, Y, Z) in any space, of any length; a zero vector means "no
     /// surface" (a miss).
     pub normal: Option<Vec<Vec<f32>>>,
+    /// Motion vectors, for temporal filtering ([`crate::denoise_temporal`]; a single frame
+    /// ignores them): 4 planes, in pixels, x to the right and y down: `(dx, dy)` to the
+    /// previous frame, then to the next one. Pixel p of this frame shows what the previous
+    /// frame shows at p + (dx, dy) of the first pair, and the next frame at p + the second.
+    /// Non-finite vectors are read as no motion.
+    pub motion: Option<Vec<Vec<f32>>>,
 }
 
 impl Guides {
@@ -20,20 +27,31 @@ impl Guides {
     pub const NONE: Guides = Guides {
         albedo: None,
         normal: None,
+        motion: None,
     };
 
     /// Whether any guide is given.
     pub fn is_empty(&self) -> bool {
-        self.albedo.is_none() && self.normal.is_none()
+        !self.has_features() && self.motion.is_none()
     }
 
-    /// Checks that every guide has 3 planes of `width × height` finite-or-not samples.
+    /// Whether an albedo or a normal pass is given: what weighs the second pass.
+    pub fn has_features(&self) -> bool {
+        self.albedo.is_some() || self.normal.is_some()
+    }
+
+    /// Checks that the albedo and normal have 3 planes, the motion 4, each of
+    /// `width × height` finite-or-not samples.
     pub fn check(&self, width: usize, height: usize) -> Result<()> {
-        for (name, planes) in [("albedo", &self.albedo), ("normal", &self.normal)] {
+        for (name, planes, n) in [
+            ("albedo", &self.albedo, 3),
+            ("normal", &self.normal, 3),
+            ("motion", &self.motion, 4),
+        ] {
             if let Some(planes) = planes {
-                if planes.len() != 3 {
+                if planes.len() != n {
                     return Err(Error::Mismatch(format!(
-                        "the {name} pass has {} channels, not 3",
+                        "the {name} pass has {} channels, not {n}",
                         planes.len()
                     )));
                 }

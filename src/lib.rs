@@ -112,15 +112,50 @@ impl Frame {
     }
 }
 
+/// Where each pixel of `frames[from]` is in `frames[to]`, following the motion vectors of
+/// every frame on the way ([`Guides::motion`]); `None` where one of them is missing, has
+/// none, or is of another size.
+fn along_vectors<'a>(
+    frames: &[Option<&'a Frame>],
+    from: usize,
+    to: usize,
+    params: &Params,
+) -> Option<Vec<(i32, i32)>> {
+    let usable = |f: Option<&'a Frame>| f.filter(|f| f.params == *params);
+    let me = usable(frames.get(from).copied().flatten())?;
+    let size = (me.prepared.width(), me.prepared.height());
+    let forward = to > from;
+    let places: Vec<usize> = if forward {
+        (from..to).collect()
+    } else {
+        (to + 1..=from).rev().collect()
+    };
+    // forward the vectors to the next frame, backward those to the previous
+    let (x, y) = if forward { (2, 3) } else { (0, 1) };
+    let mut steps = Vec::with_capacity(places.len());
+    for place in places {
+        let f = usable(frames.get(place).copied().flatten())?;
+        if (f.prepared.width(), f.prepared.height()) != size {
+            return None;
+        }
+        let motion = f.guides.motion.as_ref()?;
+        steps.push((&motion[x][..], &motion[y][..]));
+    }
+    Some(default::along_vectors(&steps, size.0, size.1))
+}
+
 /// Denoises `input`, a frame of a sequence, with samples from the frames around it
 /// (docs/algorithm.md section 5): `frames[centre]` is `input` [prepared](Frame::prepare),
 /// and each other entry the frame that many places away in the sequence, or `None` where
 /// there is none (before the first frame, after the last, or one that could not be read).
-/// Each neighbour is moved onto the frame by the motion its picture shows, averaged in
+/// Each neighbour is moved onto the frame along the motion vectors of the frames between
+/// them ([`Guides::motion`]) where each of them has them, else by the motion its picture
+/// shows, averaged in
 /// where it then matches, and lends its samples to the second pass weighed like the
 /// window's own, so what moved is not averaged in. A neighbour whose
 /// size, colour channels, render passes or parameters differ from `input`'s is left out;
-/// [`Summary::neighbour_frames`] says how many were used. With no neighbour the result
+/// [`Summary::neighbour_frames`] says how many were used, [`Summary::motion_vectors`] how
+/// many of them followed motion vectors. With no neighbour the result
 /// is [`denoise_guided`]'s, bit for bit.
 ///
 /// Fails when `frames[centre]` is missing or was prepared with other parameters than
@@ -149,12 +184,16 @@ pub fn denoise_temporal(
             input.height
         )));
     }
-    let others: Vec<(&default::Prepared, usize)> = frames
+    let others: Vec<default::Neighbour> = frames
         .iter()
         .enumerate()
         .filter_map(|(i, f)| {
-            let f = (*f)?;
-            (i != centre && f.params == *params).then(|| (&f.prepared, i.abs_diff(centre)))
+            let f = f.filter(|f| f.params == *params)?;
+            (i != centre).then(|| default::Neighbour {
+                frame: &f.prepared,
+                dt: i.abs_diff(centre),
+                along: along_vectors(frames, centre, i, params),
+            })
         })
         .collect();
     default::finish_temporal(input, &me.guides, &me.prepared, &others, params)

@@ -23,6 +23,9 @@ pub struct Summary {
     /// Neighbouring frames whose samples were taken (temporal filtering,
     /// [`crate::denoise_temporal`]); 0 for a frame filtered alone.
     pub neighbour_frames: usize,
+    /// Of those, the ones moved onto the frame along the render's motion vectors
+    /// ([`crate::Guides::motion`]) rather than by the motion search.
+    pub motion_vectors: usize,
 }
 
 impl Summary {
@@ -44,6 +47,7 @@ impl Summary {
             negative: counts.negative,
             albedo_clamped: 0,
             neighbour_frames: 0,
+            motion_vectors: 0,
         }
     }
 

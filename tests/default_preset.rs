@@ -518,6 +518,7 @@ fn a_small_light_keeps_its_energy() {
                         awam::Guides {
                             albedo: albedo(0.0),
                             normal: normal.clone(),
+                            motion: None,
                         },
                     ),
                     (
@@ -525,6 +526,7 @@ fn a_small_light_keeps_its_energy() {
                         awam::Guides {
                             albedo: albedo(1.0),
                             normal: normal.clone(),
+                            motion: None,
                         },
                     ),
                 ];

@@ -73,6 +73,7 @@ fn frame(scene: &str, name: &str) -> (Image, Guides) {
     let guides = Guides {
         albedo: Some(group(&map, albedo, ["R", "G", "B"])),
         normal: Some(group(&map, normal, ["X", "Y", "Z"])),
+        motion: None,
     };
     (image, guides)
 }
@@ -142,6 +143,7 @@ fn textured(seed: u64) -> (Image, Image, Guides) {
     let guides = Guides {
         albedo: Some(vec![albedo.clone(); 3]),
         normal: Some(vec![vec![0.0; w * h], vec![0.0; w * h], vec![1.0; w * h]]),
+        motion: None,
     };
     (img(&noisy), img(&clean), guides)
 }
@@ -261,6 +263,7 @@ fn normals_alone_cost_nothing() {
     costs_nothing("normals alone", |guides, _| Guides {
         albedo: None,
         normal: guides.normal,
+        motion: None,
     });
 }
 
@@ -273,6 +276,7 @@ fn a_constant_albedo_costs_nothing() {
     costs_nothing("a constant albedo", |guides, n| Guides {
         albedo: Some(vec![vec![0.5; n]; 3]),
         normal: guides.normal,
+        motion: None,
     });
 }
 
@@ -343,6 +347,7 @@ fn the_regression_stays_finite_on_extreme_samples() {
     let guides = Guides {
         albedo: Some(albedo),
         normal: None,
+        motion: None,
     };
     let out = awam::denoise_guided(&image, &guides, &Params::DEFAULT).unwrap();
     for p in &out.image.color {

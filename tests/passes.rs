@@ -1018,3 +1018,91 @@ fn the_passes_reach_the_denoiser_in_denoise_and_in_eval() {
     };
     assert_ne!(eval(&[]), eval(&[&"--aux", &"none"]));
 }
+
+/// Blender's `Vector` pass is read for temporal filtering only, into the library's
+/// convention (X, −Y, −Z, W); a non-finite vector is no motion, with a note; a PNG motion
+/// file and `--motion` without `--temporal` are refused; `awam info` lists it.
+#[test]
+fn blender_motion_vectors_are_read_for_temporal_filtering_only() {
+    let n = W * H;
+    let mut img = blender(false);
+    let mut x: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
+    x[5] = f32::NAN;
+    let vector: Vec<Ch> = vec![
+        ("ViewLayer.Vector.X", FlatSamples::F32(x)),
+        ("ViewLayer.Vector.Y", constant(1.5, n)),
+        ("ViewLayer.Vector.Z", constant(-2.0, n)),
+        ("ViewLayer.Vector.W", constant(0.25, n)),
+    ];
+    let mut list: Vec<AnyChannel<FlatSamples>> = img.layer_data[0].channel_data.list.to_vec();
+    list.extend(vector.into_iter().map(|(n, s)| AnyChannel::new(n, s)));
+    img.layer_data[0].channel_data = AnyChannels::sort(list.into_iter().collect());
+    let d = tmp();
+    let src = d.path().join("shot.1001.exr");
+    write(&img, &src);
+    let decoded = read(&src);
+
+    // the library's reader: only when asked (the CLI asks with --temporal)
+    let p = passes(&decoded, &PassSpec::AUTO).unwrap();
+    assert_eq!(
+        used(&p, PassKind::Motion).as_deref(),
+        Some("ViewLayer.Vector")
+    );
+    let m = p.guides.motion.as_ref().expect("motion read");
+    assert_eq!(m.len(), 4);
+    assert_eq!(
+        (m[0][7], m[1][7], m[2][7], m[3][7]),
+        (7.0 * 0.01, -1.5, 2.0, 0.25)
+    );
+    // the NaN vector to the previous frame is no motion; the one to the next is kept
+    assert_eq!((m[0][5], m[1][5], m[2][5], m[3][5]), (0.0, 0.0, 2.0, 0.25));
+    assert!(
+        p.notes.iter().any(|t| t.contains("1 non-finite vectors")),
+        "{:?}",
+        p.notes
+    );
+    let mut spec = PassSpec::AUTO;
+    spec.motion = PassSource::Off;
+    assert!(passes(&decoded, &spec).unwrap().guides.motion.is_none());
+
+    // the CLI: not read for a single frame, read with --temporal, refused when named alone
+    let out = d.path().join("out.exr");
+    let err = expect_code(&denoise(&src, &out, &[]), 0);
+    assert!(!err.contains("motion"), "{err}");
+    let out_dir = d.path().join("t");
+    let err = expect_code(
+        &awam(&[
+            &"denoise",
+            &src,
+            &"--temporal",
+            &"1",
+            &"--out-dir",
+            &out_dir,
+        ]),
+        0,
+    );
+    assert!(err.contains("motion: ViewLayer.Vector"), "{err}");
+    let err = expect_code(
+        &denoise(&src, &d.path().join("o2.exr"), &[&"--motion", &"Vector"]),
+        2,
+    );
+    assert!(err.contains("--motion Vector without --temporal"), "{err}");
+    let png = d.path().join("m.png");
+    image::RgbImage::new(W as u32, H as u32).save(&png).unwrap();
+    let err = expect_code(
+        &awam(&[
+            &"denoise",
+            &src,
+            &"--temporal",
+            &"1",
+            &"--motion",
+            &png,
+            &"--out-dir",
+            &d.path().join("t2"),
+        ]),
+        1,
+    );
+    assert!(err.contains("a PNG can't hold motion vectors"), "{err}");
+    let info = common::stdout(&awam(&[&"info", &src]));
+    assert!(info.contains("motion ViewLayer.Vector"), "{info}");
+}

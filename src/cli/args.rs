@@ -130,9 +130,9 @@ pub struct PassArgs {
     /// Blender's Noisy Image, else Combined, else a part named beauty; see awam info].
     #[arg(long, value_name = "NAME")]
     pub layer: Option<String>,
-    /// Render passes for the default preset: auto finds the albedo, normal and depth the
-    /// input holds by the names renderers give them (awam info FILE shows which); none uses
-    /// none. The paper preset and the baseline methods use no passes.
+    /// Render passes for the default preset: auto finds the albedo, normal and depth (and
+    /// with --temporal the motion vectors) the input holds by the names renderers give them
+    /// (awam info FILE shows which); none uses none. The paper preset and the baseline methods use no passes.
     #[arg(long, value_enum, value_name = "MODE", default_value = "auto")]
     pub aux: AuxArg,
     /// Albedo pass: a channel group of the input ('ViewLayer.Denoising Albedo', albedo), a
@@ -149,6 +149,12 @@ pub struct PassArgs {
     /// denoiser.
     #[arg(long, value_name = "SOURCE")]
     pub depth: Option<String>,
+    /// Motion vectors for --temporal, given as --albedo is (Blender's 'ViewLayer.Vector':
+    /// X, Y from the previous frame, Z, W to the next, in pixels; an .exr file of them), or
+    /// none: neighbouring frames are moved onto each frame along them instead of by the
+    /// motion search. Read only with --temporal.
+    #[arg(long, value_name = "SOURCE")]
+    pub motion: Option<String>,
     /// How the normal pass is stored.
     #[arg(long, value_enum, value_name = "RANGE", default_value = "auto")]
     pub normal_range: NormalRangeArg,

@@ -254,6 +254,9 @@ fn uses_passes(method: &Method) -> bool {
 /// Float planes the render passes may take beside the beauty: albedo and normal (3 each,
 /// as read and as the library's working copy of the albedo) and depth.
 const PASS_PLANES: u64 = 10;
+/// Float planes a motion pass takes (read with --temporal only): 4 as read, and 2 of the
+/// displacement (whole pixels) of each neighbour moved along them.
+const MOTION_PLANES: u64 = 6;
 
 /// What a frame needs at its peak: its decoded file, the filter's working planes, and a
 /// fixed allowance for the program itself.
@@ -263,7 +266,7 @@ fn frame_need(job: &Job, method: &Method, args: &DenoiseArgs) -> anyhow::Result<
     let pixels = fp.width as u64 * fp.height as u64;
     let planes = fp.color_channels as u64 + u64::from(fp.has_alpha);
     let pass_planes = if uses_passes(method) && args.passes.may_read() {
-        PASS_PLANES
+        PASS_PLANES + if args.temporal > 0 { MOTION_PLANES } else { 0 }
     } else {
         0
     };
@@ -330,7 +333,7 @@ fn load(
         .with_context(|| format!("can't read {}", input.display()))?;
     let mut notes = Vec::new();
     let passes = if uses_passes(method) {
-        let spec = args.passes.spec(item)?;
+        let spec = args.passes.spec(item, args.temporal > 0)?;
         io::read_passes(&decoded, &spec, limits)
             .with_context(|| format!("can't read the render passes of {}", input.display()))?
     } else {
@@ -525,7 +528,7 @@ fn record_of(input: &Path, output: &Path, status: &Status) -> String {
         Status::Stopped(e) => ("stopped", json_str(e)),
         Status::Written(_) => ("done", "null".to_string()),
     };
-    let fields: [String; 11] = match status {
+    let fields: [String; 12] = match status {
         Status::Done {
             report: r,
             seconds,
@@ -544,10 +547,11 @@ fn record_of(input: &Path, output: &Path, status: &Status) -> String {
             super::passes::json(passes),
             r.albedo_clamped.to_string(),
             r.neighbour_frames.to_string(),
+            r.motion_vectors.to_string(),
         ],
         _ => std::array::from_fn(|_| "null".to_string()),
     };
-    let [w, h, noisy, ff, nf, neg, secs, memory, passes, clamped, neighbours] = fields;
+    let [w, h, noisy, ff, nf, neg, secs, memory, passes, clamped, neighbours, vectors] = fields;
     let notes = match status {
         Status::Done { notes, .. } => notes.iter().map(|n| json_str(n)).collect::<Vec<_>>(),
         Status::Written(note) => vec![json_str(note)],
@@ -555,7 +559,7 @@ fn record_of(input: &Path, output: &Path, status: &Status) -> String {
     };
     let notes = format!("[{}]", notes.join(", "));
     format!(
-        "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"passes\": {passes}, \"albedo_clamped\": {clamped}, \"neighbour_frames\": {neighbours}, \"seconds\": {secs}, \"memory_estimate\": {memory}, \"notes\": {notes}, \"status\": \"{kind}\", \"error\": {error}}}",
+        "{{\"input\": {}, \"output\": {}, \"width\": {w}, \"height\": {h}, \"noisy_percent\": {noisy}, \"fireflies\": {ff}, \"non_finite\": {nf}, \"negative\": {neg}, \"passes\": {passes}, \"albedo_clamped\": {clamped}, \"neighbour_frames\": {neighbours}, \"motion_vectors\": {vectors}, \"seconds\": {secs}, \"memory_estimate\": {memory}, \"notes\": {notes}, \"status\": \"{kind}\", \"error\": {error}}}",
         json_str(&input.display().to_string()),
         json_str(&output.display().to_string())
     )
@@ -598,6 +602,12 @@ fn line(job: &Job, status: &Status, method: &Method) -> String {
                 ", with {} neighbouring frames",
                 report.neighbour_frames
             ));
+            if report.motion_vectors > 0 {
+                text.push_str(&format!(
+                    " ({} along motion vectors)",
+                    report.motion_vectors
+                ));
+            }
         }
         if report.albedo_clamped > 0 {
             text.push_str(&format!(
@@ -755,7 +765,7 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     if method.name() != "awam" && (args.mask.is_some() || args.firefly_mask.is_some()) {
         return Err(usage("--mask and --firefly-mask need --method awam"));
     }
-    args.passes.check()?;
+    args.passes.check(args.temporal > 0)?;
     if method.name() != "awam" {
         if let Some(f) = args.passes.explicit().first() {
             return Err(usage(format!(
@@ -781,7 +791,7 @@ pub(super) fn run(args: &DenoiseArgs) -> anyhow::Result<ExitCode> {
     let jobs = plan(args)?;
     for job in &jobs {
         // pass files named by templates or frame patterns, checked before any frame is read
-        args.passes.spec(&job.item)?;
+        args.passes.spec(&job.item, args.temporal > 0)?;
     }
     build_pool(args.threads)?;
     let (max_memory, memory_source) = match args.limits.max_memory {

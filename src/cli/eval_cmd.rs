@@ -104,7 +104,7 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
             )));
         }
     }
-    args.passes.check()?;
+    args.passes.check(false)?;
     build_pool(args.threads)?;
 
     let limits = args.limits.limits();
@@ -125,7 +125,7 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
             .iter()
             .any(|m| matches!(m, Method::Awam(p) if p.preset == crate::Preset::Default));
         let passes = if guided {
-            io::read_passes(&decoded, &args.passes.spec(&item)?, &limits)
+            io::read_passes(&decoded, &args.passes.spec(&item, false)?, &limits)
                 .with_context(|| format!("can't read the render passes of {}", input.display()))?
         } else {
             io::Passes::default()

@@ -1,4 +1,4 @@
-//! `--layer`, `--aux`, `--albedo`, `--normal`, `--depth` and `--normal-range`, turned into
+//! `--layer`, `--aux`, `--albedo`, `--normal`, `--depth`, `--motion` and `--normal-range`, turned into
 //! the library's [`PassSpec`] for each frame, and the words the summary uses for them.
 
 use super::args::{AuxArg, NormalRangeArg, PassArgs};
@@ -18,11 +18,12 @@ fn is_file(source: &str) -> bool {
 }
 
 impl PassArgs {
-    fn given(&self) -> [(PassKind, Option<&str>); 3] {
+    fn given(&self) -> [(PassKind, Option<&str>); 4] {
         [
             (PassKind::Albedo, self.albedo.as_deref()),
             (PassKind::Normal, self.normal.as_deref()),
             (PassKind::Depth, self.depth.as_deref()),
+            (PassKind::Motion, self.motion.as_deref()),
         ]
     }
 
@@ -37,8 +38,20 @@ impl PassArgs {
             .collect()
     }
 
-    /// Refuses contradictory flags, before any file is read.
-    pub fn check(&self) -> anyhow::Result<()> {
+    /// Refuses contradictory flags, before any file is read; `temporal`: whether the
+    /// command filters temporally (motion vectors are for nothing else).
+    pub fn check(&self, temporal: bool) -> anyhow::Result<()> {
+        if !temporal {
+            if let Some(m) = self
+                .motion
+                .as_deref()
+                .filter(|m| !m.eq_ignore_ascii_case("none"))
+            {
+                return Err(usage(format!(
+                    "--motion {m} without --temporal: motion vectors are used only by temporal filtering"
+                )));
+            }
+        }
         if self.aux == AuxArg::None {
             if let Some(f) = self.explicit().first() {
                 return Err(usage(format!("{f} with --aux none: give one or the other")));
@@ -60,8 +73,9 @@ impl PassArgs {
         self.aux == AuxArg::Auto
     }
 
-    /// The sources of the passes for one frame (file templates filled in for `item`).
-    pub fn spec(&self, item: &Item) -> anyhow::Result<PassSpec> {
+    /// The sources of the passes for one frame (file templates filled in for `item`); the
+    /// motion vectors only if `temporal`.
+    pub fn spec(&self, item: &Item, temporal: bool) -> anyhow::Result<PassSpec> {
         if self.aux == AuxArg::None {
             return Ok(PassSpec::NONE);
         }
@@ -80,6 +94,11 @@ impl PassArgs {
             albedo: source(PassKind::Albedo, self.albedo.as_deref())?,
             normal: source(PassKind::Normal, self.normal.as_deref())?,
             depth: source(PassKind::Depth, self.depth.as_deref())?,
+            motion: if temporal {
+                source(PassKind::Motion, self.motion.as_deref())?
+            } else {
+                PassSource::Off
+            },
             normal_range: match self.normal_range {
                 NormalRangeArg::Auto => NormalRange::Auto,
                 NormalRangeArg::Signed => NormalRange::Signed,

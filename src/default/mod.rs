@@ -37,6 +37,8 @@ use pass::PassInput;
 use planes::Padded;
 use working::Working;
 
+pub(crate) use temporal::along_vectors;
+
 /// The first pass uses a fixed window of this side (or `--max-window`, if smaller); only
 /// the second grows. Against 5×5, 7×7 gains 0.02–0.12 dB in nine of the ten box-filtered
 /// fixture cells and 0.09–0.29 dB in every cell of a held-out scene.
@@ -134,7 +136,7 @@ fn prepare_working(
     let mut inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
     // 4: the render passes as feature planes of the second pass, scaled by the noise; where
     // they guard the edges, the colour term may be looser
-    let features = if guides.is_empty() {
+    let features = if !guides.has_features() {
         Features::none()
     } else {
         let noise = features::median_noise(&inv_sigma, p.sigma_i as f32);
@@ -250,34 +252,42 @@ impl<'a> InCentreUnits<'a> {
     }
 }
 
-/// The neighbours of `others` (frame, how many frames away) that [`Prepared::matches`]
-/// `centre`, in its units.
-fn in_centre_units<'a>(
+/// A neighbouring frame of a frame being filtered temporally (section 5).
+pub(crate) struct Neighbour<'a> {
+    pub(crate) frame: &'a Prepared,
+    /// How many frames away it is.
+    pub(crate) dt: usize,
+    /// Where each pixel of the centre is in it, from the render's motion vectors
+    /// ([`temporal::along_vectors`]); `None`: found by [`temporal::motion`].
+    pub(crate) along: Option<temporal::Field>,
+}
+
+/// The neighbours of `others` that [`Prepared::matches`] `centre`, in its units and moved
+/// onto it.
+fn moved_neighbours<'a>(
     centre: &'a Prepared,
-    others: &'a [(&'a Prepared, usize)],
-) -> impl Iterator<Item = InCentreUnits<'a>> + 'a {
+    others: &'a [Neighbour<'a>],
+) -> Vec<InCentreUnits<'static>> {
     others
         .iter()
-        .filter(|(o, dt)| *dt > 0 && centre.matches(o))
-        .map(|&(o, dt)| InCentreUnits::new(centre, o, dt))
+        .filter(|o| o.dt > 0 && centre.matches(o.frame))
+        .map(|o| InCentreUnits::new(centre, o.frame, o.dt).moved_onto(centre, o.along.as_ref()))
+        .collect()
 }
 
 /// Temporal filtering (section 5) of `centre`, a frame prepared from `input` and its
-/// `guides`, with `others`
-/// (frame, how many frames away) that [`Prepared::matches`] it: each neighbour moved onto
-/// the centre, the frames' working values accumulated where their first-pass results
-/// match, that accumulation taken through the stages again, and its second pass given the
-/// moved neighbours' samples too. With no neighbour, [`finish`].
+/// `guides`, with `others` that [`Prepared::matches`] it: each neighbour moved onto the
+/// centre, the frames' working values accumulated where their first-pass results match,
+/// that accumulation taken through the stages again, and its second pass given the moved
+/// neighbours' samples too. With no neighbour, [`finish`].
 pub(crate) fn finish_temporal(
     input: &Image,
     guides: &Guides,
     centre: &Prepared,
-    others: &[(&Prepared, usize)],
+    others: &[Neighbour],
     p: &Params,
 ) -> Result<Denoised> {
-    let converted: Vec<InCentreUnits> = in_centre_units(centre, others)
-        .map(|o| o.moved_onto(centre))
-        .collect();
+    let converted = moved_neighbours(centre, others);
     if converted.is_empty() {
         return finish(input, centre, p);
     }
@@ -294,18 +304,48 @@ pub(crate) fn finish_temporal(
     };
     let mut acc = prepare_working(centre.space.clone(), entered, guides, p, true)?;
     acc.firefly_mask = centre.firefly_mask.clone();
-    let mut out = second_pass(input, &acc, &converted, p)?;
+    // the moved neighbours' own samples, beside the accumulation's, only without render
+    // passes: with them, the accumulation alone is 0.7 dB better on the moving Blender shot
+    // and 1.4 dB on a still one, where without passes the samples gain 0.2-0.4 dB
+    let blocks = if acc.features.planes.is_empty() {
+        &converted[..]
+    } else {
+        &[]
+    };
+    let mut out = second_pass(input, &acc, blocks, p)?;
     out.summary.neighbour_frames = converted.len();
+    out.summary.motion_vectors = others
+        .iter()
+        .filter(|o| o.dt > 0 && o.along.is_some() && centre.matches(o.frame))
+        .count();
     Ok(out)
 }
 
 impl InCentreUnits<'_> {
-    /// The neighbour moved onto the centre: every plane warped by the motion its first-pass
-    /// result shows against the centre's.
-    fn moved_onto(self, centre: &Prepared) -> InCentreUnits<'static> {
-        let m = temporal::motion(&centre.guide, &self.guide, self.dt);
+    /// The neighbour moved onto the centre: every plane warped along `along` (from motion
+    /// vectors) if given, else by the motion its first-pass result shows against the
+    /// centre's.
+    fn moved_onto(
+        self,
+        centre: &Prepared,
+        along: Option<&temporal::Field>,
+    ) -> InCentreUnits<'static> {
+        let searched;
+        let field = match along {
+            Some(f) => f,
+            None => {
+                let m = temporal::motion(&centre.guide, &self.guide, self.dt);
+                searched = temporal::per_pixel(&m, centre.width, centre.height);
+                &searched
+            }
+        };
         let warp = |planes: &[Padded]| {
-            Planes::Scaled(planes.iter().map(|pl| temporal::warped(pl, &m)).collect())
+            Planes::Scaled(
+                planes
+                    .iter()
+                    .map(|pl| temporal::warped(pl, field))
+                    .collect(),
+            )
         };
         InCentreUnits {
             values: warp(&self.values),

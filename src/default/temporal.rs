@@ -1,8 +1,10 @@
 //! Temporal filtering (docs/algorithm.md section 5): what a frame of a sequence takes from
 //! its neighbours before its second pass.
 //!
-//! - [`motion`] and [`warped`]: each neighbour moved onto the frame, per 8×8 tile, by the
-//!   displacement that best matches the two frames' first-pass results.
+//! - [`along_vectors`] or [`motion`], then [`warped`]: each neighbour moved onto the frame,
+//!   pixel by pixel along the renderer's motion vectors where every frame between them has
+//!   them, else per 8×8 tile by the displacement that best matches the two frames'
+//!   first-pass results.
 //! - [`accumulated`]: the frame's working values averaged with its moved neighbours' where
 //!   their first-pass results match over a 3×3 patch, so that what moved, or was misplaced,
 //!   adds nothing.
@@ -231,20 +233,66 @@ pub(crate) fn motion(centre: &[Padded], other: &[Padded], dt: usize) -> Vec<(isi
         .collect()
 }
 
-/// `plane` moved by `motion` (per tile, as [`motion`] gives it): each pixel p takes the
-/// value at p + d of its tile's d, coordinates clamped to the image; the padding zero.
-pub(crate) fn warped(plane: &Padded, motion: &[(isize, isize)]) -> Padded {
-    let (w, h, pad, stride) = (plane.width, plane.height, plane.pad, plane.stride);
+/// Where each pixel of a frame is in a neighbouring one: (dx, dy) per pixel, row-major.
+pub(crate) type Field = Vec<(i32, i32)>;
+
+/// The per-tile motion of [`motion`] as a [`Field`] of a `w × h` frame.
+pub(crate) fn per_pixel(tiles: &[(isize, isize)], w: usize, h: usize) -> Field {
     let tw = w.div_ceil(TILE);
+    (0..w * h)
+        .map(|i| {
+            let (dx, dy) = tiles[(i / w / TILE) * tw + (i % w) / TILE];
+            (dx as i32, dy as i32)
+        })
+        .collect()
+}
+
+/// Where each pixel of a `w × h` frame is in the frame `steps.len()` frames away, following
+/// motion vectors frame by frame, to the nearest whole pixel: `steps[k]` is the (dx, dy)
+/// planes of the k-th frame on the way (the frame itself first), each pointing one frame
+/// further. Each step reads the vector at the pixel nearest to where the path has got to
+/// (clamped to the frame); a non-finite vector is no motion, one longer than the frame is
+/// cut to its size. Whole pixels, not interpolation: a neighbour's samples are moved, not
+/// mixed (bilinear interpolation measured 0.1 dB lower on the `room_seq` fixture).
+pub(crate) fn along_vectors(steps: &[(&[f32], &[f32])], w: usize, h: usize) -> Field {
+    let limit = (w + h) as f32;
+    let step = |vx: f32, vy: f32| {
+        if vx.is_finite() && vy.is_finite() {
+            (vx.clamp(-limit, limit), vy.clamp(-limit, limit))
+        } else {
+            (0.0, 0.0)
+        }
+    };
+    (0..w * h)
+        .into_par_iter()
+        .map(|i| {
+            let (x0, y0) = ((i % w) as f32, (i / w) as f32);
+            let (mut x, mut y) = (x0, y0);
+            for (dx, dy) in steps {
+                let xi = x.round().clamp(0.0, (w - 1) as f32) as usize;
+                let yi = y.round().clamp(0.0, (h - 1) as f32) as usize;
+                let (vx, vy) = step(dx[yi * w + xi], dy[yi * w + xi]);
+                x += vx;
+                y += vy;
+            }
+            ((x - x0).round() as i32, (y - y0).round() as i32)
+        })
+        .collect()
+}
+
+/// `plane` moved by `field` ([`per_pixel`] or [`along_vectors`]): each pixel p takes the
+/// value at p + d of its d, coordinates clamped to the image; the padding zero.
+pub(crate) fn warped(plane: &Padded, field: &[(i32, i32)]) -> Padded {
+    let (w, h, pad, stride) = (plane.width, plane.height, plane.pad, plane.stride);
     let mut out = Padded::zeros(w, h, pad);
     out.rows_mut()
         .into_par_iter()
         .enumerate()
         .for_each(|(y, row)| {
             for (x, o) in row.iter_mut().enumerate() {
-                let (dx, dy) = motion[(y / TILE) * tw + x / TILE];
-                let xs = (x as isize + dx).clamp(0, w as isize - 1) as usize;
-                let ys = (y as isize + dy).clamp(0, h as isize - 1) as usize;
+                let (dx, dy) = field[y * w + x];
+                let xs = (x as i64 + i64::from(dx)).clamp(0, w as i64 - 1) as usize;
+                let ys = (y as i64 + i64::from(dy)).clamp(0, h as i64 - 1) as usize;
                 *o = plane.data[(ys + pad) * stride + pad + xs];
             }
         });
@@ -363,7 +411,7 @@ mod tests {
                 }
             }
             // moved back, the neighbour is the centre
-            let back = warped(&other[0], &m);
+            let back = warped(&other[0], &per_pixel(&m, w, h));
             for y in 8..h - 8 {
                 for x in 8..w - 8 {
                     let i = (y + 4) * back.stride + 4 + x;
@@ -392,6 +440,51 @@ mod tests {
         assert!(m1.iter().all(|d| d.0.abs() <= 4 && d.1.abs() <= 4));
         let m4 = motion(&centre, &far, 4);
         assert_eq!(m4[tw_index(w, 2, 2)], (12, 0));
+    }
+
+    #[test]
+    fn motion_vectors_are_followed_frame_by_frame() {
+        let (w, h) = (20, 10);
+        // the first frame moves everything by (1.4, -0.6) to the next; the next frame its
+        // left half by (2, 0), its right half by (-1, 1)
+        let (ax, ay) = (vec![1.4f32; w * h], vec![-0.6f32; w * h]);
+        let left = |i: usize| i % w < 10;
+        let bx: Vec<f32> = (0..w * h)
+            .map(|i| if left(i) { 2.0 } else { -1.0 })
+            .collect();
+        let mut by: Vec<f32> = (0..w * h)
+            .map(|i| if left(i) { 0.0 } else { 1.0 })
+            .collect();
+        let one = along_vectors(&[(&ax, &ay)], w, h);
+        assert!(one.iter().all(|&d| d == (1, -1)), "{one:?}");
+        // a non-finite vector is no motion, one longer than the frame is cut to w + h
+        by[3] = f32::NAN;
+        let mut far = bx.clone();
+        far[4] = 1e30;
+        let two = along_vectors(&[(&ax, &ay), (&far, &by)], w, h);
+        for (i, got) in two.iter().enumerate() {
+            let (x, y) = ((i % w) as f32, (i / w) as f32);
+            // where the first step lands, to the nearest pixel, clamped to the frame
+            let xi = (x + 1.4).round().clamp(0.0, (w - 1) as f32) as usize;
+            let yi = (y - 0.6).round().clamp(0.0, (h - 1) as f32) as usize;
+            let j = yi * w + xi;
+            let (vx, vy) = match j {
+                3 => (0.0, 0.0),
+                4 => (30.0, by[4]),
+                _ => (far[j], by[j]),
+            };
+            let want = ((1.4 + vx).round() as i32, (-0.6 + vy).round() as i32);
+            assert_eq!(*got, want, "pixel {x},{y}");
+        }
+        // moved along a field, each pixel takes the value where its vector points
+        let plane = Padded::map(&texture(w, h, (0, 0)), w, h, 2, |v| v);
+        let moved = warped(&plane, &two);
+        for (i, &(dx, dy)) in two.iter().enumerate() {
+            let xs = ((i % w) as i32 + dx).clamp(0, w as i32 - 1) as usize;
+            let ys = ((i / w) as i32 + dy).clamp(0, h as i32 - 1) as usize;
+            let at = |p: &Padded, x: usize, y: usize| p.data[(y + 2) * p.stride + 2 + x];
+            assert_eq!(at(&moved, i % w, i / w), at(&plane, xs, ys));
+        }
     }
 
     fn tw_index(w: usize, tx: usize, ty: usize) -> usize {

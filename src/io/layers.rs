@@ -165,12 +165,17 @@ pub const NORMAL_NAMES: [&str; 7] = [
 /// Depth pass names, in order of preference.
 pub const DEPTH_NAMES: [&str; 4] = ["Denoising Depth", "depth", "Z", "zfiltered"];
 
+/// Motion vector pass names: Blender's `Vector` (X, Y to the previous frame, Z, W to the
+/// next).
+pub const MOTION_NAMES: [&str; 1] = ["Vector"];
+
 /// Whether `name` (a part's or a group's last component) is a known pass name.
 fn is_pass_name(name: &str) -> bool {
     ALBEDO_NAMES
         .iter()
         .chain(&NORMAL_NAMES)
         .chain(&DEPTH_NAMES)
+        .chain(&MOTION_NAMES)
         .any(|n| n.eq_ignore_ascii_case(name))
         || ["variance", "alpha", "P", "Cryptomatte"]
             .iter()

@@ -1,9 +1,11 @@
-//! Render passes beside the beauty: albedo, normal and depth, from channel groups of the
-//! input EXR or from files of their own (EXR or PNG), into the library's [`Guides`].
+//! Render passes beside the beauty: albedo, normal, depth and motion vectors, from channel
+//! groups of the input EXR or from files of their own (EXR or PNG), into the library's
+//! [`Guides`].
 //!
 //! Where a pass comes from is a [`PassSource`]: found by name ([`PassSource::Auto`], the
 //! names of [`super::layers::ALBEDO_NAMES`], [`super::layers::NORMAL_NAMES`] and
-//! [`super::layers::DEPTH_NAMES`], matched against each group's last component), a group
+//! [`super::layers::DEPTH_NAMES`] and [`super::layers::MOTION_NAMES`], matched against each
+//! group's last component), a group
 //! named by the user, or a file. A group's channels are read as `R, G, B`, `X, Y, Z` or
 //! their lower-case forms (normals try `X, Y, Z` first); depth is a group's one channel, or
 //! its `Z`. A pass named explicitly that is not there is an error listing the file's groups;
@@ -21,9 +23,16 @@
 //! clamps them to [0, 1] and counts the clamped samples), a PNG's are decoded from sRGB;
 //! NaN albedo samples become 0, with a note. A PNG normal map is read as values in [0, 1]
 //! (no sRGB curve) and goes through the range rule above.
+//!
+//! Motion vectors are read as Blender writes its `Vector` pass: channels X, Y, Z, W in
+//! pixels, (X, Y) the motion from the previous frame to this one and (Z, W) from this one
+//! to the next, y up. Into [`Guides::motion`]'s convention (where this frame's pixel is in
+//! the previous and the next frame, y down) that is (X, −Y) and (−Z, W), as measured on the
+//! `room_seq` fixture (docs/algorithm.md 5.1). Non-finite vectors become no motion, with a
+//! note; the pass is read only for temporal filtering.
 
 use super::exr::{flat_views, read_all};
-use super::layers::{self, Group, PartView, ALBEDO_NAMES, DEPTH_NAMES, NORMAL_NAMES};
+use super::layers::{self, Group, PartView, ALBEDO_NAMES, DEPTH_NAMES, MOTION_NAMES, NORMAL_NAMES};
 use super::{check_input, Decoded, Format, Limits, Source};
 use crate::error::{Error, Result};
 use crate::guides::Guides;
@@ -39,18 +48,26 @@ pub enum PassKind {
     Normal,
     /// Depth (1 channel); read and reported, not used by the denoiser.
     Depth,
+    /// Motion vectors (4 channels), for temporal filtering.
+    Motion,
 }
 
 impl PassKind {
     /// All kinds, in the order they are reported.
-    pub const ALL: [PassKind; 3] = [PassKind::Albedo, PassKind::Normal, PassKind::Depth];
+    pub const ALL: [PassKind; 4] = [
+        PassKind::Albedo,
+        PassKind::Normal,
+        PassKind::Depth,
+        PassKind::Motion,
+    ];
 
-    /// `albedo`, `normal` or `depth`.
+    /// `albedo`, `normal`, `depth` or `motion`.
     pub fn name(self) -> &'static str {
         match self {
             PassKind::Albedo => "albedo",
             PassKind::Normal => "normal",
             PassKind::Depth => "depth",
+            PassKind::Motion => "motion",
         }
     }
 
@@ -60,6 +77,7 @@ impl PassKind {
             PassKind::Albedo => &ALBEDO_NAMES,
             PassKind::Normal => &NORMAL_NAMES,
             PassKind::Depth => &DEPTH_NAMES,
+            PassKind::Motion => &MOTION_NAMES,
         }
     }
 
@@ -78,7 +96,7 @@ impl PassKind {
                 ["R", "G", "B"],
                 ["r", "g", "b"],
             ],
-            PassKind::Depth => &[],
+            PassKind::Depth | PassKind::Motion => &[],
         }
     }
 
@@ -94,6 +112,9 @@ impl PassKind {
                     .find_map(|c| group.index(c))
                     .map(|i| vec![i])
             }
+            PassKind::Motion => [["X", "Y", "Z", "W"], ["x", "y", "z", "w"]]
+                .iter()
+                .find_map(|set| set.iter().map(|c| group.index(c)).collect()),
             _ => group.find_set(self.sets()).map(|s| s.to_vec()),
         }
     }
@@ -104,6 +125,7 @@ impl PassKind {
             PassKind::Albedo => "R, G, B (or X, Y, Z)",
             PassKind::Normal => "X, Y, Z (or R, G, B)",
             PassKind::Depth => "one channel, or Z",
+            PassKind::Motion => "X, Y, Z, W",
         }
     }
 }
@@ -142,6 +164,8 @@ pub struct PassSpec {
     pub normal: PassSource,
     /// The depth's source.
     pub depth: PassSource,
+    /// The motion vectors' source.
+    pub motion: PassSource,
     /// How normals are stored.
     pub normal_range: NormalRange,
 }
@@ -152,6 +176,7 @@ impl PassSpec {
         albedo: PassSource::Auto,
         normal: PassSource::Auto,
         depth: PassSource::Auto,
+        motion: PassSource::Auto,
         normal_range: NormalRange::Auto,
     };
 
@@ -160,6 +185,7 @@ impl PassSpec {
         albedo: PassSource::Off,
         normal: PassSource::Off,
         depth: PassSource::Off,
+        motion: PassSource::Off,
         normal_range: NormalRange::Auto,
     };
 
@@ -169,6 +195,7 @@ impl PassSpec {
             PassKind::Albedo => &self.albedo,
             PassKind::Normal => &self.normal,
             PassKind::Depth => &self.depth,
+            PassKind::Motion => &self.motion,
         }
     }
 
@@ -205,7 +232,8 @@ impl std::fmt::Display for PassUse {
 /// The passes of one frame.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Passes {
-    /// Albedo and normal, for [`crate::denoise_guided`].
+    /// Albedo and normal, for [`crate::denoise_guided`], and motion vectors, for
+    /// [`crate::denoise_temporal`].
     pub guides: Guides,
     /// Depth, one plane, if read.
     pub depth: Option<Vec<f32>>,
@@ -274,6 +302,9 @@ pub fn read_passes(decoded: &Decoded, spec: &PassSpec, limits: &Limits) -> Resul
             PassKind::Depth => {
                 let mut planes = raw.planes;
                 out.depth = planes.pop();
+            }
+            PassKind::Motion => {
+                out.guides.motion = Some(motion(raw, &mut out.notes));
             }
         }
         out.used.push(used);
@@ -477,6 +508,10 @@ fn from_file(kind: PassKind, path: &Path, limits: &Limits) -> Result<Raw> {
         other => other,
     };
     match check_input(path).map_err(context)? {
+        Format::Png if kind == PassKind::Motion => Err(Error::Unsupported(format!(
+            "the motion pass {}: a PNG can't hold motion vectors (4 signed channels); give an EXR",
+            path.display()
+        ))),
         Format::Png => {
             let d = super::png::read_with(path, limits).map_err(context)?;
             let mut planes = d.image.color;
@@ -546,6 +581,37 @@ fn albedo(raw: Raw, notes: &mut Vec<String>) -> Vec<Vec<f32>> {
     if nan > 0 {
         notes.push(format!(
             "the albedo pass ({}) has {nan} NaN samples, read as 0",
+            raw.used
+        ));
+    }
+    planes
+}
+
+/// Blender's `Vector` pass (X, Y from the previous frame, Z, W to the next, y up) as
+/// [`Guides::motion`] (where this frame's pixel is in the previous and the next frame, y
+/// down): (X, −Y, −Z, W); non-finite vectors as no motion.
+fn motion(raw: Raw, notes: &mut Vec<String>) -> Vec<Vec<f32>> {
+    let mut planes = raw.planes;
+    let mut bad = 0usize;
+    let (before, after) = planes.split_at_mut(2);
+    for [x, y] in [before, after].map(|pair| {
+        let (x, y) = pair.split_at_mut(1);
+        [&mut x[0], &mut y[0]]
+    }) {
+        for (x, y) in x.iter_mut().zip(y.iter_mut()) {
+            if !(x.is_finite() && y.is_finite()) {
+                (*x, *y) = (0.0, 0.0);
+                bad += 1;
+            }
+        }
+    }
+    // −Y, −Z; a zero stays +0 (no motion either way)
+    for plane in [1, 2] {
+        planes[plane].iter_mut().for_each(|v| *v = 0.0 - *v);
+    }
+    if bad > 0 {
+        notes.push(format!(
+            "the motion pass ({}) has {bad} non-finite vectors, read as no motion",
             raw.used
         ));
     }

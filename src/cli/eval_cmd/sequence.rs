@@ -54,7 +54,7 @@ pub(super) fn run(args: &EvalArgs, n: usize) -> anyhow::Result<ExitCode> {
     if params.preset != Preset::Default {
         return Err(usage("--temporal needs the default preset"));
     }
-    args.passes.check()?;
+    args.passes.check(true)?;
     build_pool(args.threads)?;
     let items = batch::expand(&args.inputs, None).map_err(|e| usage(e.to_string()))?;
     if items.len() < 2 {
@@ -75,7 +75,7 @@ pub(super) fn run(args: &EvalArgs, n: usize) -> anyhow::Result<ExitCode> {
         let input = &item.input;
         let decoded = io::read_layer(input, &limits, layer)
             .with_context(|| format!("can't read {}", input.display()))?;
-        let passes = io::read_passes(&decoded, &args.passes.spec(&item)?, &limits)
+        let passes = io::read_passes(&decoded, &args.passes.spec(&item, true)?, &limits)
             .with_context(|| format!("can't read the render passes of {}", input.display()))?;
         let ref_path = batch::pass_file_for(&item, reference, "--reference")
             .map_err(|e| usage(e.to_string()))?;
