@@ -191,6 +191,7 @@ pub fn denoise_temporal(
             let f = f.filter(|f| f.params == *params)?;
             (i != centre).then(|| default::Neighbour {
                 frame: &f.prepared,
+                guides: &f.guides,
                 dt: i.abs_diff(centre),
                 along: along_vectors(frames, centre, i, params),
             })

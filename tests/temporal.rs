@@ -139,15 +139,16 @@ fn a_moving_shot_keeps_its_quality() {
 #[test]
 fn a_still_blender_shot_gains_a_decibel_on_every_frame() {
     let tmp = tempfile::tempdir().unwrap();
-    for (aux, n, floor) in [("none", "3", 0.9), ("auto", "4", 1.2)] {
+    for (aux, floor, ratio) in [("none", 0.9, 0.5), ("auto", 1.2, 0.4)] {
+        let n = "3";
         let (spatial, temporal) = (tmp.path().join(format!("s{aux}")), tmp.path().join(aux));
         denoise("still", &spatial, &["--aux", aux]);
         denoise("still", &temporal, &["--aux", aux, "--temporal", n]);
         let (ps, fs) = scores("still", &spatial);
         let (pt, ft) = scores("still", &temporal);
         eprintln!("--aux {aux}: spatial {ps:.2?} flicker {fs:.2}; --temporal {n} {pt:.2?} flicker {ft:.2}");
-        // measured: --aux none --temporal 3 +1.05 dB or more on every frame, flicker 6.84 ->
-        // 2.90; with the passes at --temporal 4 +1.43 dB or more, 6.54 -> 4.11 (OIDN's
+        // measured at --temporal 3: without passes +1.05 dB or more on every frame, flicker
+        // 6.84 -> 2.90; with them (accumulated too) +1.73 dB or more, 6.54 -> 2.10 (OIDN's
         // flicker 8.12 without passes, 5.86 with them)
         for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pt)) {
             assert!(
@@ -156,7 +157,7 @@ fn a_still_blender_shot_gains_a_decibel_on_every_frame() {
             );
         }
         assert!(
-            ft < 0.65 * fs,
+            ft < ratio * fs,
             "--aux {aux}: flicker {ft:.2} against {fs:.2} alone"
         );
     }
@@ -201,23 +202,23 @@ fn a_blender_shot_follows_its_motion_vectors() {
     let (pv, _) = scores("room", &vectors);
     let (pm, _) = scores("room", &searched);
     eprintln!("spatial {ps:.2?}; along vectors {pv:.2?}; searched {pm:.2?}");
-    // measured: +0.27 to +1.1 dB over the spatial mode per frame (mean 32.04 -> 32.76),
-    // the motion search's mean 32.09
+    // measured: +0.72 dB or more over the spatial mode per frame (mean 32.04 -> 33.25),
+    // the motion search's mean 32.30
     for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pv)) {
         assert!(
-            *b > a + 0.1,
+            *b > a + 0.4,
             "frame {f}: {b:.2} dB along vectors against {a:.2} alone"
         );
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     assert!(
-        mean(&pv) > mean(&ps) + 0.5,
+        mean(&pv) > mean(&ps) + 0.9,
         "{:.2} {:.2}",
         mean(&pv),
         mean(&ps)
     );
     assert!(
-        mean(&pv) > mean(&pm) + 0.3,
+        mean(&pv) > mean(&pm) + 0.5,
         "{:.2} {:.2}",
         mean(&pv),
         mean(&pm)

@@ -35,6 +35,7 @@ use features::Features;
 use pass::PassInput;
 
 use planes::Padded;
+use std::borrow::Cow;
 use working::Working;
 
 pub(crate) use temporal::along_vectors;
@@ -82,12 +83,13 @@ impl Prepared {
     }
 
     /// Whether `other` can lend its samples to this frame's second pass: the same size,
-    /// colour channels and feature planes.
+    /// colour channels and render passes.
     pub(crate) fn matches(&self, other: &Prepared) -> bool {
         self.width == other.width
             && self.height == other.height
             && self.values.len() == other.values.len()
             && self.features.planes.len() == other.features.planes.len()
+            && self.features.albedo_planes() == other.features.albedo_planes()
             && self.guide.first().map(|g| g.pad) == other.guide.first().map(|g| g.pad)
     }
 }
@@ -255,6 +257,8 @@ impl<'a> InCentreUnits<'a> {
 /// A neighbouring frame of a frame being filtered temporally (section 5).
 pub(crate) struct Neighbour<'a> {
     pub(crate) frame: &'a Prepared,
+    /// The render passes it was prepared with.
+    pub(crate) guides: &'a Guides,
     /// How many frames away it is.
     pub(crate) dt: usize,
     /// Where each pixel of the centre is in it, from the render's motion vectors
@@ -262,24 +266,44 @@ pub(crate) struct Neighbour<'a> {
     pub(crate) along: Option<temporal::Field>,
 }
 
+/// The albedo and normal planes of `guides`, in that order.
+fn pass_planes(guides: &Guides) -> Vec<&Vec<f32>> {
+    guides
+        .albedo
+        .iter()
+        .chain(&guides.normal)
+        .flat_map(|p| p.iter())
+        .collect()
+}
+
 /// The neighbours of `others` that [`Prepared::matches`] `centre`, in its units and moved
-/// onto it.
+/// onto it, each with its albedo and normal planes moved alike.
 fn moved_neighbours<'a>(
     centre: &'a Prepared,
     others: &'a [Neighbour<'a>],
-) -> Vec<InCentreUnits<'static>> {
+) -> Vec<(InCentreUnits<'static>, Vec<Vec<f32>>)> {
     others
         .iter()
         .filter(|o| o.dt > 0 && centre.matches(o.frame))
-        .map(|o| InCentreUnits::new(centre, o.frame, o.dt).moved_onto(centre, o.along.as_ref()))
+        .map(|o| {
+            let (moved, field) =
+                InCentreUnits::new(centre, o.frame, o.dt).moved_onto(centre, o.along.as_ref());
+            let (w, h) = (centre.width, centre.height);
+            let passes = pass_planes(o.guides)
+                .into_iter()
+                .map(|p| temporal::warped_unpadded(p, w, h, &field))
+                .collect();
+            (moved, passes)
+        })
         .collect()
 }
 
 /// Temporal filtering (section 5) of `centre`, a frame prepared from `input` and its
 /// `guides`, with `others` that [`Prepared::matches`] it: each neighbour moved onto the
-/// centre, the frames' working values accumulated where their first-pass results match,
-/// that accumulation taken through the stages again, and its second pass given the moved
-/// neighbours' samples too. With no neighbour, [`finish`].
+/// centre, the frames' working values and render passes accumulated where their
+/// first-pass results (and passes) match, that accumulation taken through the stages
+/// again, and, for a frame without passes, its second pass given the moved neighbours'
+/// samples too. With no neighbour, [`finish`].
 pub(crate) fn finish_temporal(
     input: &Image,
     guides: &Guides,
@@ -287,26 +311,47 @@ pub(crate) fn finish_temporal(
     others: &[Neighbour],
     p: &Params,
 ) -> Result<Denoised> {
-    let converted = moved_neighbours(centre, others);
-    if converted.is_empty() {
+    let moved = moved_neighbours(centre, others);
+    if moved.is_empty() {
         return finish(input, centre, p);
     }
-    let neighbours: Vec<(&[Padded], &[Padded], usize)> = converted
+    let own: Vec<&[f32]> = pass_planes(guides).into_iter().map(|p| &p[..]).collect();
+    let neighbours: Vec<temporal::Moved> = moved
         .iter()
-        .map(|o| (&o.values[..], &o.guide[..], o.dt))
+        .map(|(o, passes)| temporal::Moved {
+            values: &o.values,
+            guide: &o.guide,
+            features: &o.features,
+            passes: passes.iter().map(|p| &p[..]).collect(),
+            dt: o.dt,
+        })
         .collect();
-    let linear = temporal::accumulated(centre, &neighbours, centre.space.kappa());
+    let (linear, mut passes) =
+        temporal::accumulated(centre, &own, &neighbours, centre.space.kappa());
+    drop(neighbours);
     let z = linear.iter().map(Padded::sqrt_unpadded).collect();
     let entered = working::Entered {
         linear,
         z,
         counts: centre.counts,
     };
-    let mut acc = prepare_working(centre.space.clone(), entered, guides, p, true)?;
+    // the accumulation's passes, in the order of pass_planes
+    let normal = guides
+        .normal
+        .as_ref()
+        .map(|_| passes.split_off(passes.len() - 3));
+    let albedo = guides.albedo.as_ref().map(|_| passes);
+    let accumulated = Guides {
+        albedo,
+        normal,
+        motion: None,
+    };
+    let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true)?;
     acc.firefly_mask = centre.firefly_mask.clone();
+    let converted: Vec<InCentreUnits> = moved.into_iter().map(|(o, _)| o).collect();
     // the moved neighbours' own samples, beside the accumulation's, only without render
-    // passes: with them, the accumulation alone is 0.7 dB better on the moving Blender shot
-    // and 1.4 dB on a still one, where without passes the samples gain 0.2-0.4 dB
+    // passes: with them, the accumulation alone is about 2 dB better on both Blender shots
+    // at --temporal 3, where without passes the samples gain 0.2-0.4 dB
     let blocks = if acc.features.planes.is_empty() {
         &converted[..]
     } else {
@@ -325,34 +370,33 @@ impl InCentreUnits<'_> {
     /// The neighbour moved onto the centre: every plane warped along `along` (from motion
     /// vectors) if given, else by the motion its first-pass result shows against the
     /// centre's.
-    fn moved_onto(
+    fn moved_onto<'f>(
         self,
         centre: &Prepared,
-        along: Option<&temporal::Field>,
-    ) -> InCentreUnits<'static> {
-        let searched;
+        along: Option<&'f temporal::Field>,
+    ) -> (InCentreUnits<'static>, Cow<'f, temporal::Field>) {
         let field = match along {
-            Some(f) => f,
+            Some(f) => Cow::Borrowed(f),
             None => {
                 let m = temporal::motion(&centre.guide, &self.guide, self.dt);
-                searched = temporal::per_pixel(&m, centre.width, centre.height);
-                &searched
+                Cow::Owned(temporal::per_pixel(&m, centre.width, centre.height))
             }
         };
         let warp = |planes: &[Padded]| {
             Planes::Scaled(
                 planes
                     .iter()
-                    .map(|pl| temporal::warped(pl, field))
+                    .map(|pl| temporal::warped(pl, &field))
                     .collect(),
             )
         };
-        InCentreUnits {
+        let moved = InCentreUnits {
             values: warp(&self.values),
             guide: warp(&self.guide),
             features: warp(&self.features),
             dt: self.dt,
-        }
+        };
+        (moved, field)
     }
 }
 

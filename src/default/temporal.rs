@@ -5,9 +5,9 @@
 //!   pixel by pixel along the renderer's motion vectors where every frame between them has
 //!   them, else per 8×8 tile by the displacement that best matches the two frames'
 //!   first-pass results.
-//! - [`accumulated`]: the frame's working values averaged with its moved neighbours' where
-//!   their first-pass results match over a 3×3 patch, so that what moved, or was misplaced,
-//!   adds nothing.
+//! - [`accumulated`]: the frame's working values (and render passes) averaged with its
+//!   moved neighbours' where their first-pass results (and passes) match over a 3×3 patch,
+//!   so that what moved, or was misplaced, adds nothing.
 //! - [`merged_guide`]: the second pass's guide, the first-pass results merged alike. Each
 //!   frame's first pass leaves its own residual; a guide from one frame alone makes
 //!   samples from other frames look less alike than they are, and its residual passes into
@@ -280,6 +280,14 @@ pub(crate) fn along_vectors(steps: &[(&[f32], &[f32])], w: usize, h: usize) -> F
         .collect()
 }
 
+/// Where pixel (x, y) of a `w × h` frame takes its value from when moved by `d`: (x, y) + d,
+/// clamped to the frame.
+fn source(x: usize, y: usize, d: (i32, i32), w: usize, h: usize) -> (usize, usize) {
+    let xs = (x as i64 + i64::from(d.0)).clamp(0, w as i64 - 1) as usize;
+    let ys = (y as i64 + i64::from(d.1)).clamp(0, h as i64 - 1) as usize;
+    (xs, ys)
+}
+
 /// `plane` moved by `field` ([`per_pixel`] or [`along_vectors`]): each pixel p takes the
 /// value at p + d of its d, coordinates clamped to the image; the padding zero.
 pub(crate) fn warped(plane: &Padded, field: &[(i32, i32)]) -> Padded {
@@ -290,35 +298,75 @@ pub(crate) fn warped(plane: &Padded, field: &[(i32, i32)]) -> Padded {
         .enumerate()
         .for_each(|(y, row)| {
             for (x, o) in row.iter_mut().enumerate() {
-                let (dx, dy) = field[y * w + x];
-                let xs = (x as i64 + i64::from(dx)).clamp(0, w as i64 - 1) as usize;
-                let ys = (y as i64 + i64::from(dy)).clamp(0, h as i64 - 1) as usize;
+                let (xs, ys) = source(x, y, field[y * w + x], w, h);
                 *o = plane.data[(ys + pad) * stride + pad + xs];
             }
         });
     out
 }
 
-/// The centre's working values (linear, padded) accumulated with its neighbours' (`others`:
-/// each neighbour's values v^κ, its first-pass result, already moved onto the centre and in
-/// its units, and how many frames away it is) pixel by pixel. A neighbour dt frames away
-/// weighs exp(−dt · D · inv_sigma), D the mean over the 3×3 patch around the pixel of the
-/// L1 distance of its first-pass result to the centre's (a patch, not a pixel: it tells a
+/// [`warped`] for an unpadded `w × h` plane.
+pub(crate) fn warped_unpadded(plane: &[f32], w: usize, h: usize, field: &[(i32, i32)]) -> Vec<f32> {
+    let mut out = vec![0f32; w * h];
+    out.par_chunks_exact_mut(w)
+        .enumerate()
+        .for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let (xs, ys) = source(x, y, field[y * w + x], w, h);
+                *o = plane[ys * w + xs];
+            }
+        });
+    out
+}
+
+/// A neighbouring frame moved onto the centre, in its units, for [`accumulated`].
+pub(crate) struct Moved<'a> {
+    /// Its values v^κ (padded).
+    pub(crate) values: &'a [Padded],
+    /// Its first-pass result (padded).
+    pub(crate) guide: &'a [Padded],
+    /// Its feature planes (padded), as many as the centre's.
+    pub(crate) features: &'a [Padded],
+    /// Its albedo and normal planes (unpadded), as many as the centre's passes.
+    pub(crate) passes: Vec<&'a [f32]>,
+    /// How many frames away it is.
+    pub(crate) dt: usize,
+}
+
+/// How strongly the accumulation of the render passes rejects a neighbour whose feature
+/// planes (the passes divided by their scales) differ over the 3×3 patch: the weight of its
+/// pass samples is its values' weight × exp(−this × mean L1 distance). A neighbour moved by
+/// whole pixels onto moving texture brings a shifted albedo, which the albedo regression
+/// would then read as the texture; at 8 the Blender shot without its vectors keeps its
+/// worst frame within 0.1 dB of the spatial mode at `--temporal 2` (−0.9 dB with the
+/// passes taken like the values), and where the neighbours are aligned their passes still
+/// average in (3 to 12 measured within 0.1 dB there).
+const PASS_MATCH: f32 = 8.0;
+
+/// The centre's working values (linear, padded) accumulated with its neighbours' (`others`,
+/// moved onto the centre and in its units) pixel by pixel, and its render passes `passes`
+/// (unpadded albedo and normal planes) with theirs. A neighbour dt frames away weighs
+/// exp(−dt · D · inv_sigma), D the mean over the 3×3 patch around the pixel of the L1
+/// distance of its first-pass result to the centre's (a patch, not a pixel: it tells a
 /// misplaced or moving neighbour from the residual better; dt: the farther, the likelier a
-/// match is chance); the centre weighs 1. The padding stays zero.
+/// match is chance); the centre weighs 1. A neighbour's pass samples weigh that times
+/// exp(−[`PASS_MATCH`] · F), F the same patch distance of the feature planes. The values'
+/// padding stays zero.
 pub(crate) fn accumulated(
     centre: &super::Prepared,
-    others: &[(&[Padded], &[Padded], usize)],
+    passes: &[&[f32]],
+    others: &[Moved],
     kappa: f64,
-) -> Vec<Padded> {
+) -> (Vec<Padded>, Vec<Vec<f32>>) {
     let guide = &centre.guide;
+    let features = &centre.features.planes;
     let (w, h, pad, stride) = (
         guide[0].width,
         guide[0].height,
         guide[0].pad,
         guide[0].stride,
     );
-    let nc = guide.len();
+    let (nc, np) = (guide.len(), passes.len());
     let inv_sigma = &centre.inv_sigma;
     let lin = |v: f32| super::working::from_power(v, kappa);
     let patch = [
@@ -332,40 +380,65 @@ pub(crate) fn accumulated(
         2 * stride + 1,
         2 * stride + 2,
     ];
+    // the L1 distance of two sets of planes over the patch with its corner at `corner`
+    let distance = |a: &[Padded], b: &[Padded], corner: usize| {
+        let mut d = 0f32;
+        for o in patch {
+            for (a, b) in a.iter().zip(b) {
+                d += (a.data[corner + o] - b.data[corner + o]).abs();
+            }
+        }
+        d / 9.0
+    };
     let mut out: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
+    let mut carried: Vec<Vec<f32>> = vec![vec![0f32; w * h]; np];
+    let mut carried_rows: Vec<Vec<&mut [f32]>> = (0..h).map(|_| Vec::with_capacity(np)).collect();
+    for plane in carried.iter_mut() {
+        for (y, r) in plane.chunks_exact_mut(w).enumerate() {
+            carried_rows[y].push(r);
+        }
+    }
     rows_across(&mut out)
         .into_par_iter()
+        .zip(carried_rows)
         .enumerate()
-        .for_each(|(y, mut row)| {
+        .for_each(|(y, (mut row, mut pass_row))| {
             let base = (y + pad) * stride + pad;
-            let mut sum = vec![0f32; nc];
+            let (mut sum, mut pass_sum) = (vec![0f32; nc], vec![0f32; np]);
             for x in 0..w {
-                let i = base + x;
+                let (i, j) = (base + x, y * w + x);
                 // the patch's top left corner (the padding is at least 1: --max-window ≥ 3)
                 let corner = i - stride - 1;
                 for (c, v) in sum.iter_mut().enumerate() {
                     *v = lin(centre.values[c].data[i]);
                 }
-                let mut total = 1f32;
-                for (values, g, dt) in others {
-                    let mut d = 0f32;
-                    for o in patch {
-                        for c in 0..nc {
-                            d += (g[c].data[corner + o] - guide[c].data[corner + o]).abs();
-                        }
-                    }
-                    let wt = exp_neg(d / 9.0 * inv_sigma[y * w + x] * *dt as f32);
+                for (k, v) in pass_sum.iter_mut().enumerate() {
+                    *v = passes[k][j];
+                }
+                let (mut total, mut pass_total) = (1f32, 1f32);
+                for o in others {
+                    let wt = exp_neg(distance(o.guide, guide, corner) * inv_sigma[j] * o.dt as f32);
                     total += wt;
                     for (c, v) in sum.iter_mut().enumerate() {
-                        *v += wt * lin(values[c].data[i]);
+                        *v += wt * lin(o.values[c].data[i]);
+                    }
+                    if np > 0 {
+                        let pw = wt * exp_neg(PASS_MATCH * distance(o.features, features, corner));
+                        pass_total += pw;
+                        for (k, v) in pass_sum.iter_mut().enumerate() {
+                            *v += pw * o.passes[k][j];
+                        }
                     }
                 }
                 for (c, r) in row.iter_mut().enumerate() {
                     r[x] = sum[c] / total;
                 }
+                for (k, r) in pass_row.iter_mut().enumerate() {
+                    r[x] = pass_sum[k] / pass_total;
+                }
             }
         });
-    out
+    (out, carried)
 }
 
 #[cfg(test)]
@@ -485,6 +558,11 @@ mod tests {
             let at = |p: &Padded, x: usize, y: usize| p.data[(y + 2) * p.stride + 2 + x];
             assert_eq!(at(&moved, i % w, i / w), at(&plane, xs, ys));
         }
+        let unpadded = texture(w, h, (0, 0));
+        assert_eq!(
+            warped_unpadded(&unpadded, w, h, &two),
+            moved.rows().concat()
+        );
     }
 
     fn tw_index(w: usize, tx: usize, ty: usize) -> usize {
@@ -493,49 +571,80 @@ mod tests {
 
     /// The accumulation read literally: per pixel, per neighbour, the 3×3 patch distance,
     /// exp of it, and the weighted mean.
+    /// [`accumulated`] as its documentation says it, in f64, unpadded.
     fn accumulated_slow(
         centre: &super::super::Prepared,
-        others: &[(&[Padded], &[Padded], usize)],
-    ) -> Vec<Vec<f32>> {
+        passes: &[&[f32]],
+        others: &[Moved],
+    ) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
         let g = &centre.guide;
         let (w, h, pad, stride) = (g[0].width, g[0].height, g[0].pad, g[0].stride);
         let at = |p: &Padded, x: isize, y: isize| {
             p.data[(y + pad as isize) as usize * stride + (x + pad as isize) as usize] as f64
         };
-        let nc = g.len();
+        let patch = |a: &[Padded], b: &[Padded], x: isize, y: isize| {
+            let mut d = 0f64;
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    for (a, b) in a.iter().zip(b) {
+                        d += (at(a, x + dx, y + dy) - at(b, x + dx, y + dy)).abs();
+                    }
+                }
+            }
+            d / 9.0
+        };
+        let (nc, np) = (g.len(), passes.len());
         let mut out = vec![vec![0f32; w * h]; nc];
+        let mut carried = vec![vec![0f32; w * h]; np];
         for y in 0..h as isize {
             for x in 0..w as isize {
+                let j = y as usize * w + x as usize;
                 let mut sum: Vec<f64> = (0..nc).map(|c| at(&centre.values[c], x, y)).collect();
-                let mut total = 1f64;
-                for (values, og, dt) in others {
-                    let mut d = 0f64;
-                    for dy in -1..=1 {
-                        for dx in -1..=1 {
-                            for c in 0..nc {
-                                d += (at(&og[c], x + dx, y + dy) - at(&g[c], x + dx, y + dy)).abs();
-                            }
-                        }
-                    }
-                    let s = centre.inv_sigma[y as usize * w + x as usize] as f64;
-                    let wt = (-(d / 9.0) * s * *dt as f64).exp();
+                let mut psum: Vec<f64> = passes.iter().map(|p| p[j] as f64).collect();
+                let (mut total, mut ptotal) = (1f64, 1f64);
+                for o in others {
+                    let s = centre.inv_sigma[j] as f64;
+                    let wt = (-patch(o.guide, g, x, y) * s * o.dt as f64).exp();
                     total += wt;
                     for (c, v) in sum.iter_mut().enumerate() {
-                        *v += wt * at(&values[c], x, y);
+                        *v += wt * at(&o.values[c], x, y);
+                    }
+                    let f = patch(o.features, &centre.features.planes, x, y);
+                    let pw = wt * (-(PASS_MATCH as f64) * f).exp();
+                    ptotal += pw;
+                    for (k, v) in psum.iter_mut().enumerate() {
+                        *v += pw * o.passes[k][j] as f64;
                     }
                 }
                 for c in 0..nc {
-                    out[c][y as usize * w + x as usize] = (sum[c] / total) as f32;
+                    out[c][j] = (sum[c] / total) as f32;
+                }
+                for k in 0..np {
+                    carried[k][j] = (psum[k] / ptotal) as f32;
                 }
             }
         }
-        out
+        (out, carried)
     }
 
     #[test]
     fn the_accumulation_matches_its_slow_twin() {
         let (w, h) = (29, 21);
         let p = Params::DEFAULT;
+        // frames with an albedo (of their own noise) and normals, so that the passes are
+        // accumulated too
+        let guides = |seed| {
+            let albedo: Vec<Vec<f32>> = planes(w, h, 3, seed + 10)
+                .into_iter()
+                .map(|p| p.iter().map(|v| 0.3 + 0.1 * v.min(4.0)).collect())
+                .collect();
+            let normal = planes(w, h, 3, seed + 20);
+            Guides {
+                albedo: Some(albedo),
+                normal: Some(normal),
+                motion: None,
+            }
+        };
         let frame = |seed| {
             let image = Image {
                 width: w,
@@ -544,13 +653,38 @@ mod tests {
                 alpha: None,
                 transfer: Transfer::Linear,
             };
-            super::super::prepare(&image, &Guides::NONE, &p).unwrap()
+            let g = guides(seed);
+            (super::super::prepare(&image, &g, &p).unwrap(), g)
         };
-        let (c, a, b) = (frame(1), frame(2), frame(3));
-        let others: Vec<(&[Padded], &[Padded], usize)> =
-            vec![(&a.values, &a.guide, 1), (&b.values, &b.guide, 2)];
-        let got = accumulated(&c, &others, 1.0);
-        let want = accumulated_slow(&c, &others);
+        let ((c, cg), (a, ag), (b, bg)) = (frame(1), frame(2), frame(3));
+        let flat = |g: &Guides| -> Vec<Vec<f32>> {
+            g.albedo
+                .iter()
+                .chain(&g.normal)
+                .flatten()
+                .cloned()
+                .collect()
+        };
+        let (cp, ap, bp) = (flat(&cg), flat(&ag), flat(&bg));
+        fn refs(v: &[Vec<f32>]) -> Vec<&[f32]> {
+            v.iter().map(|p| &p[..]).collect()
+        }
+        fn moved<'a>(
+            f: &'a super::super::Prepared,
+            passes: &'a [Vec<f32>],
+            dt: usize,
+        ) -> Moved<'a> {
+            Moved {
+                values: &f.values,
+                guide: &f.guide,
+                features: &f.features.planes,
+                passes: refs(passes),
+                dt,
+            }
+        }
+        let others = [moved(&a, &ap, 1), moved(&b, &bp, 2)];
+        let (got, got_passes) = accumulated(&c, &refs(&cp), &others, 1.0);
+        let (want, want_passes) = accumulated_slow(&c, &refs(&cp), &others);
         for ch in 0..3 {
             for (i, (g, v)) in got[ch].rows().concat().iter().zip(&want[ch]).enumerate() {
                 assert!(
@@ -559,11 +693,48 @@ mod tests {
                 );
             }
         }
+        assert_eq!(got_passes.len(), 6);
+        for (k, (g, v)) in got_passes.iter().zip(&want_passes).enumerate() {
+            for (i, (g, v)) in g.iter().zip(v).enumerate() {
+                assert!(
+                    (g - v).abs() <= 1e-4 * v.abs().max(1.0),
+                    "pass plane {k} sample {i}: {g} against {v}"
+                );
+            }
+        }
+        // the passes are averaged where the neighbours' match, not everywhere
+        let moved_some = got_passes[0]
+            .iter()
+            .zip(&cp[0])
+            .filter(|(g, c)| g != c)
+            .count();
+        assert!(
+            moved_some > w * h / 2,
+            "{moved_some} of {} albedo samples changed",
+            w * h
+        );
         // the same frame twice is itself; a frame unlike it adds nothing
-        let same = accumulated(&c, &[(&c.values, &c.guide, 1)], 1.0);
+        let (same, same_passes) = accumulated(&c, &refs(&cp), &[moved(&c, &cp, 1)], 1.0);
         assert_eq!(same[0].data, c.values[0].data);
+        assert_eq!(same_passes, cp);
         let far: Vec<Padded> = c.guide.iter().map(|g| g.scaled(1e6)).collect();
-        let unlike = accumulated(&c, &[(&a.values, &far, 1)], 1.0);
-        assert_eq!(unlike[1].data, c.values[1].data);
+        let unlike = Moved {
+            guide: &far,
+            ..moved(&a, &ap, 1)
+        };
+        let (values, passes) = accumulated(&c, &refs(&cp), &[unlike], 1.0);
+        assert_eq!(values[1].data, c.values[1].data);
+        assert_eq!(passes, cp);
+        // without passes, only the values
+        let (_, none) = accumulated(
+            &c,
+            &[],
+            &[Moved {
+                passes: Vec::new(),
+                ..moved(&a, &ap, 1)
+            }],
+            1.0,
+        );
+        assert!(none.is_empty());
     }
 }
