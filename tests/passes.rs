@@ -1069,18 +1069,16 @@ fn blender_motion_vectors_are_read_for_temporal_filtering_only() {
     let out = d.path().join("out.exr");
     let err = expect_code(&denoise(&src, &out, &[]), 0);
     assert!(!err.contains("motion"), "{err}");
-    let out_dir = d.path().join("t");
-    let err = expect_code(
-        &awam(&[
-            &"denoise",
-            &src,
-            &"--temporal",
-            &"1",
-            &"--out-dir",
-            &out_dir,
-        ]),
-        0,
-    );
+    // `awam denoise SRC --temporal 1 EXTRA --out-dir DIR`, its stderr once it exits with `code`
+    let temporal = |extra: &[&dyn AsRef<std::ffi::OsStr>], dir: &str, code: i32| {
+        let out_dir = d.path().join(dir);
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
+            vec![&"denoise", &src, &"--temporal", &"1"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&[&"--out-dir", &out_dir]);
+        expect_code(&awam(&args), code)
+    };
+    let err = temporal(&[], "t", 0);
     assert!(err.contains("motion: ViewLayer.Vector"), "{err}");
     let err = expect_code(
         &denoise(&src, &d.path().join("o2.exr"), &[&"--motion", &"Vector"]),
@@ -1089,19 +1087,7 @@ fn blender_motion_vectors_are_read_for_temporal_filtering_only() {
     assert!(err.contains("--motion Vector without --temporal"), "{err}");
     let png = d.path().join("m.png");
     image::RgbImage::new(W as u32, H as u32).save(&png).unwrap();
-    let err = expect_code(
-        &awam(&[
-            &"denoise",
-            &src,
-            &"--temporal",
-            &"1",
-            &"--motion",
-            &png,
-            &"--out-dir",
-            &d.path().join("t2"),
-        ]),
-        1,
-    );
+    let err = temporal(&[&"--motion", &png], "t2", 1);
     assert!(err.contains("a PNG can't hold motion vectors"), "{err}");
     let info = common::stdout(&awam(&[&"info", &src]));
     assert!(info.contains("motion ViewLayer.Vector"), "{info}");

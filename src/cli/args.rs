@@ -131,8 +131,9 @@ pub struct PassArgs {
     #[arg(long, value_name = "NAME")]
     pub layer: Option<String>,
     /// Render passes for the default preset: auto finds the albedo, normal and depth (and
-    /// with --temporal the motion vectors) the input holds by the names renderers give them
-    /// (awam info FILE shows which); none uses none. The paper preset and the baseline methods use no passes.
+    /// with --temporal the motion vectors) the input holds by the names renderers give
+    /// them (awam info FILE shows which); none uses none. The paper preset and the
+    /// baseline methods use no passes.
     #[arg(long, value_enum, value_name = "MODE", default_value = "auto")]
     pub aux: AuxArg,
     /// Albedo pass: a channel group of the input ('ViewLayer.Denoising Albedo', albedo), a

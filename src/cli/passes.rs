@@ -1,5 +1,6 @@
-//! `--layer`, `--aux`, `--albedo`, `--normal`, `--depth`, `--motion` and `--normal-range`, turned into
-//! the library's [`PassSpec`] for each frame, and the words the summary uses for them.
+//! `--layer`, `--aux`, `--albedo`, `--normal`, `--depth`, `--motion` and `--normal-range`,
+//! turned into the library's [`PassSpec`] for each frame, and the words the summary uses
+//! for them.
 
 use super::args::{AuxArg, NormalRangeArg, PassArgs};
 use super::batch::{self, Item};

@@ -340,7 +340,7 @@ pub(crate) struct Moved<'a> {
 /// would then read as the texture; at 8 the Blender shot without its vectors keeps its
 /// worst frame within 0.1 dB of the spatial mode at `--temporal 2` (−0.9 dB with the
 /// passes taken like the values), and where the neighbours are aligned their passes still
-/// average in (3 to 12 measured within 0.1 dB there).
+/// average in (2, 5 and 12 measured within 0.1 dB of 8 there).
 const PASS_MATCH: f32 = 8.0;
 
 /// The centre's working values (linear, padded) accumulated with its neighbours' (`others`,
