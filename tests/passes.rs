@@ -1090,5 +1090,8 @@ fn blender_motion_vectors_are_read_for_temporal_filtering_only() {
     let err = temporal(&[&"--motion", &png], "t2", 1);
     assert!(err.contains("a PNG can't hold motion vectors"), "{err}");
     let info = common::stdout(&awam(&[&"info", &src]));
-    assert!(info.contains("motion ViewLayer.Vector"), "{info}");
+    assert!(
+        info.contains("motion ViewLayer.Vector (with --temporal)"),
+        "{info}"
+    );
 }

@@ -56,7 +56,14 @@ fn text(path: &Path, info: &FileInfo) -> String {
     let passes: Vec<String> = info
         .passes
         .iter()
-        .map(|(k, g)| format!("{} {}", k.name(), group_name(g)))
+        .map(|(k, g)| {
+            let when = if *k == crate::io::PassKind::Motion {
+                " (with --temporal)"
+            } else {
+                ""
+            };
+            format!("{} {}{when}", k.name(), group_name(g))
+        })
         .collect();
     let _ = writeln!(
         s,
