@@ -277,11 +277,12 @@ fn pass_planes(guides: &Guides) -> Vec<&Vec<f32>> {
 }
 
 /// The neighbours of `others` that [`Prepared::matches`] `centre`, in its units and moved
-/// onto it, each with its albedo and normal planes moved alike.
+/// onto it, each with its albedo and normal planes moved alike and whether it followed
+/// motion vectors.
 fn moved_neighbours<'a>(
     centre: &'a Prepared,
     others: &'a [Neighbour<'a>],
-) -> Vec<(InCentreUnits<'static>, Vec<Vec<f32>>)> {
+) -> Vec<(InCentreUnits<'static>, Vec<Vec<f32>>, bool)> {
     others
         .iter()
         .filter(|o| o.dt > 0 && centre.matches(o.frame))
@@ -293,7 +294,7 @@ fn moved_neighbours<'a>(
                 .into_iter()
                 .map(|p| temporal::warped_unpadded(p, w, h, &field))
                 .collect();
-            (moved, passes)
+            (moved, passes, o.along.is_some())
         })
         .collect()
 }
@@ -318,7 +319,7 @@ pub(crate) fn finish_temporal(
     let own: Vec<&[f32]> = pass_planes(guides).into_iter().map(|p| &p[..]).collect();
     let neighbours: Vec<temporal::Moved> = moved
         .iter()
-        .map(|(o, passes)| temporal::Moved {
+        .map(|(o, passes, _)| temporal::Moved {
             values: &o.values,
             guide: &o.guide,
             features: &o.features,
@@ -348,7 +349,8 @@ pub(crate) fn finish_temporal(
     };
     let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true)?;
     acc.firefly_mask = centre.firefly_mask.clone();
-    let converted: Vec<InCentreUnits> = moved.into_iter().map(|(o, _)| o).collect();
+    let along_vectors = moved.iter().filter(|(_, _, along)| *along).count();
+    let converted: Vec<InCentreUnits> = moved.into_iter().map(|(o, _, _)| o).collect();
     // the moved neighbours' own samples, beside the accumulation's, only without render
     // passes: with them, the accumulation alone is about 2 dB better on both Blender shots
     // at --temporal 3, where without passes the samples gain 0.2-0.4 dB
@@ -359,10 +361,7 @@ pub(crate) fn finish_temporal(
     };
     let mut out = second_pass(input, &acc, blocks, p)?;
     out.summary.neighbour_frames = converted.len();
-    out.summary.motion_vectors = others
-        .iter()
-        .filter(|o| o.dt > 0 && o.along.is_some() && centre.matches(o.frame))
-        .count();
+    out.summary.motion_vectors = along_vectors;
     Ok(out)
 }
 
