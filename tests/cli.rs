@@ -343,6 +343,39 @@ fn output_is_byte_identical_for_every_instruction_set() {
     );
 }
 
+/// With render passes the second pass reads feature planes and the wide pass runs
+/// (docs/algorithm.md 4.4), each built for every instruction set too: the same bytes on
+/// each, for a Mitsuba and a Blender frame.
+#[test]
+fn guided_output_is_byte_identical_for_every_instruction_set() {
+    let d = tmp();
+    for (scene, name) in [
+        ("checker_aov", "checker_aov_0004spp.exr"),
+        ("room", "room_0008spp.exr"),
+    ] {
+        let outs: Vec<Vec<u8>> = ["base", "avx2", "avx512"]
+            .iter()
+            .map(|isa| {
+                let out = d.path().join(format!("{isa}.exr"));
+                let run = std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
+                    .args(["denoise", "-q"])
+                    .arg(fixture(scene, name))
+                    .arg("-o")
+                    .arg(&out)
+                    .env("AWAM_MAX_ISA", isa)
+                    .output()
+                    .unwrap();
+                expect_code(&run, 0);
+                fs::read(&out).unwrap()
+            })
+            .collect();
+        assert!(
+            outs.windows(2).all(|w| w[0] == w[1]),
+            "{name}: outputs differ across instruction sets"
+        );
+    }
+}
+
 #[test]
 fn non_finite_and_negative_exr_values_are_counted_and_replaced() {
     let d = tmp();

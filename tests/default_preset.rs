@@ -397,7 +397,7 @@ fn denoised_with(img: &Image, spots: &[(usize, usize)], v: f32) -> Image {
 /// samples do not move. Before: 1e3 at one pixel of cornell 16 spp changed the whole frame.
 #[test]
 fn a_few_bright_samples_change_nothing_outside_their_neighbourhood() {
-    let radius = awam::bench::influence_radius(&Params::DEFAULT);
+    let radius = awam::bench::influence_radius(&Params::DEFAULT, false);
     assert_eq!(radius, 11);
     let mut rng = Rng(99);
     for (scene, name) in [
@@ -487,7 +487,8 @@ fn small_light(bg: f32, light: f32, spp: usize, (lx, ly): (usize, usize), seed: 
 fn a_small_light_keeps_its_energy() {
     // The energy of a 2×2 light above the background, summed over the 10×10 box around it,
     // stays within 10% of the light's true energy, from 20× to 1000× the background at 2–8
-    // spp, with and without render passes whose albedo marks the light as black or white.
+    // spp, with and without render passes whose albedo marks the light as black or white
+    // or does not mark it.
     // Before the loosening cap (features::LOOSEN_CAP), passes marking it black kept only
     // 66–75% of it at 2 spp. Fainter lights are not asserted: at 6–15× the background the box's
     // residual noise alone moves the sum by up to 25%.
@@ -511,8 +512,28 @@ fn a_small_light_keeps_its_energy() {
                     }
                     Some(vec![a.clone(), a.clone(), a])
                 };
+                // an albedo that marks nothing around the light but carries texture
+                // elsewhere (a stripe of 0.2/0.8 texels at the left edge), so that the
+                // wide pass (docs/algorithm.md 4.4) runs and only its colour term guards
+                let unmarked = {
+                    let a: Vec<f32> = (0..LIGHT_W * LIGHT_H)
+                        .map(|i| match (i % LIGHT_W, i / LIGHT_W) {
+                            (x, y) if x < 8 => [0.2, 0.8][(x + y) % 2],
+                            _ => 0.5,
+                        })
+                        .collect();
+                    Some(vec![a.clone(), a.clone(), a])
+                };
                 let runs = [
                     ("no passes", awam::Guides::NONE),
+                    (
+                        "unmarked albedo, textured elsewhere",
+                        awam::Guides {
+                            albedo: unmarked,
+                            normal: normal.clone(),
+                            motion: None,
+                        },
+                    ),
                     (
                         "black emitter albedo",
                         awam::Guides {

@@ -284,7 +284,7 @@ fn a_constant_albedo_costs_nothing() {
 /// the passes' scales come from a rounded median, which a single sample cannot move.
 #[test]
 fn one_bright_sample_stays_local_with_passes() {
-    let radius = awam::bench::influence_radius(&Params::DEFAULT);
+    let radius = awam::bench::influence_radius(&Params::DEFAULT, true);
     for scene in ["checker_aov", "room"] {
         let (image, guides) = frame(scene, &format!("{scene}_{:04}spp.exr", 8));
         let base = awam::denoise_guided(&image, &guides, &Params::DEFAULT).unwrap();

@@ -257,6 +257,12 @@ const PASS_PLANES: u64 = 10;
 /// Float planes a motion pass takes (read with --temporal only): 4 as read, and 2 of the
 /// displacement (whole pixels) of each neighbour moved along them.
 const MOTION_PLANES: u64 = 6;
+/// Float planes the wide pass takes with an albedo (docs/algorithm.md 4.4): a bordered
+/// copy of the 6 feature planes, and per colour channel 3 (the values and their z,
+/// bordered, and the next iteration's result).
+const WIDE_GUARD_PLANES: u64 = 6;
+/// See [`WIDE_GUARD_PLANES`].
+const WIDE_PLANES_PER_CHANNEL: u64 = 3;
 
 /// What a frame needs at its peak: its decoded file, the filter's working planes, and a
 /// fixed allowance for the program itself.
@@ -266,7 +272,10 @@ fn frame_need(job: &Job, method: &Method, args: &DenoiseArgs) -> anyhow::Result<
     let pixels = fp.width as u64 * fp.height as u64;
     let planes = fp.color_channels as u64 + u64::from(fp.has_alpha);
     let pass_planes = if uses_passes(method) && args.passes.may_read() {
-        PASS_PLANES + if args.temporal > 0 { MOTION_PLANES } else { 0 }
+        PASS_PLANES
+            + WIDE_GUARD_PLANES
+            + WIDE_PLANES_PER_CHANNEL * fp.color_channels as u64
+            + if args.temporal > 0 { MOTION_PLANES } else { 0 }
     } else {
         0
     };

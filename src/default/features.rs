@@ -9,6 +9,7 @@
 
 use super::pass::Regression;
 use super::planes::Padded;
+use super::wide::{Guard, ALBEDO_TOLERANCE, NORMAL_TOLERANCE};
 use crate::guides::Guides;
 use rayon::prelude::*;
 
@@ -52,6 +53,8 @@ pub(crate) struct Features {
     albedo_scale: Option<f32>,
     /// The frame's median noise level the scales follow.
     noise: f32,
+    /// Whether the albedo carries information (4.4): the wide pass needs it.
+    albedo_carries: bool,
 }
 
 impl Features {
@@ -62,6 +65,7 @@ impl Features {
             albedo_clamped: 0,
             albedo_scale: None,
             noise: 0.0,
+            albedo_carries: false,
         }
     }
 
@@ -72,6 +76,7 @@ impl Features {
         (width, height): (usize, usize),
         pad: usize,
         noise: f32,
+        spread: Option<&[f32]>,
     ) -> Features {
         let mut planes = Vec::new();
         let mut albedo_clamped = 0;
@@ -98,12 +103,41 @@ impl Features {
                 1.0 / NORMAL_SCALE,
             ));
         }
+        // an albedo carries information if its spread reaches the loosening's full
+        // strength somewhere: on at least one pixel in WIDE_CARRIES (a pass of one value
+        // everywhere, a placeholder, reaches it nowhere)
+        let albedo_carries = spread.is_some_and(|s| {
+            let edges = s.par_iter().filter(|&&v| v >= LOOSEN_SPREAD).count();
+            edges * WIDE_CARRIES >= s.len() && edges > 0
+        });
         Features {
             planes,
             albedo_clamped,
             albedo_scale,
             noise,
+            albedo_carries,
         }
+    }
+
+    /// The guards of the wide pass (4.4): every feature plane with the factor that takes
+    /// its distance to the wide pass's units; none (no wide pass) unless the frame has an
+    /// albedo that carries information.
+    pub(crate) fn wide_guards(&self) -> Option<Vec<Guard<'_>>> {
+        let scale = self.albedo_scale.filter(|_| self.albedo_carries)?;
+        Some(
+            self.planes
+                .iter()
+                .enumerate()
+                .map(|(k, plane)| Guard {
+                    plane,
+                    inv_tolerance: if k < 3 {
+                        scale / ALBEDO_TOLERANCE
+                    } else {
+                        NORMAL_SCALE / NORMAL_TOLERANCE
+                    },
+                })
+                .collect(),
+        )
     }
 
     /// How many of the planes are the albedo's (3 or 0).
@@ -223,6 +257,9 @@ const LOOSEN_CAP: f32 = 1.5;
 /// against no passes. On the fixtures the gate costs up to 0.3 dB at 2 spp (their flat
 /// walls gained from the loosening) and up to 0.2 dB at 8 spp.
 const LOOSEN_SPREAD: f32 = 0.1;
+/// The wide pass (4.4) runs if at least one pixel in this many has an albedo spread of
+/// [`LOOSEN_SPREAD`] or more.
+const WIDE_CARRIES: usize = 1000;
 
 /// Divides the passes' `1 / (σ_I · level)` by a pixel's σ_I multiplier `mₚ = 1 + (m − 1) ·
 /// min(1, spread / LOOSEN_SPREAD)`, `m` that of a frame of median noise level `noise`

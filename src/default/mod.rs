@@ -24,6 +24,7 @@ mod sort;
 mod temporal;
 #[cfg(test)]
 mod testing;
+mod wide;
 mod working;
 
 use crate::error::{Error, Result};
@@ -35,6 +36,7 @@ use features::Features;
 use pass::PassInput;
 
 use planes::Padded;
+use rayon::prelude::*;
 use std::borrow::Cow;
 use working::Working;
 
@@ -142,12 +144,13 @@ fn prepare_working(
         Features::none()
     } else {
         let noise = features::median_noise(&inv_sigma, p.sigma_i as f32);
-        if let Some(albedo) = &guides.albedo {
+        let spread = guides.albedo.as_ref().map(|albedo| {
             // the loosening needs an albedo edge within the window the second pass reads
             let spread = features::albedo_spread(albedo, w, h, p.max_window / 2);
             features::loosen(&mut inv_sigma, noise, p.sigma_i as f32, &spread);
-        }
-        Features::new(guides, (w, h), pad, noise)
+            spread
+        });
+        Features::new(guides, (w, h), pad, noise, spread.as_deref())
     };
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
@@ -454,9 +457,21 @@ fn second_pass(
         merged = temporal::merged_guide(&centre.guide, &others, &centre.inv_sigma);
         &merged[..]
     };
-    pass::run(&second_pass, guide, windows, p, rows, noisy, |u| {
-        space.to_output(u)
-    })?;
+    match centre.features.wide_guards() {
+        None => pass::run(&second_pass, guide, windows, p, rows, noisy, |u| {
+            space.to_output(u)
+        })?,
+        Some(guards) => {
+            // 4.4: the wide pass on the linear working values, then back to the input's
+            pass::run(&second_pass, guide, windows, p, rows, noisy, |u| {
+                space.to_linear(u)
+            })?;
+            wide::wide_pass(&mut out, w, h, &guards);
+            out.par_iter_mut()
+                .flatten()
+                .for_each(|v| *v = space.linear_to_output(*v));
+        }
+    }
     let firefly_mask = centre.firefly_mask.clone();
     let mut denoised = Denoised::new(input, out, noisy_mask, firefly_mask, centre.counts);
     denoised.summary.albedo_clamped = centre.features.albedo_clamped;
@@ -471,9 +486,16 @@ fn second_pass(
 /// second differences (1) averaged over 7×7 (3) of those, so up to 7; the first guide is a
 /// 3×3 mean (4); the first pass (window 7) reads guide and values 3 away and its centre's
 /// noise level, so its result moves up to max(7, 4 + 3) = 7; the second pass reads that
-/// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window).
-pub fn influence_radius(p: &Params) -> usize {
+/// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window). With an
+/// `albedo` (that carries information, 4.4) the wide pass reads the second pass's result
+/// [`wide::REACH`] (31) further: 42 at the defaults.
+pub fn influence_radius(p: &Params, albedo: bool) -> usize {
     let noise = 3 + 1 + 3;
     let first = (noise).max(4 + FIRST_PASS_WINDOW.min(p.max_window) / 2);
-    noise.max(first + p.max_window / 2)
+    let second = noise.max(first + p.max_window / 2);
+    if albedo {
+        second + wide::REACH
+    } else {
+        second
+    }
 }

@@ -133,8 +133,21 @@ impl Working {
     /// sRGB curve for sRGB input.
     #[inline(always)]
     pub(crate) fn to_output(&self, u: f32) -> f32 {
+        self.linear_to_output(self.to_linear(u))
+    }
+
+    /// A power mean back to a linear working value.
+    #[inline(always)]
+    pub(crate) fn to_linear(&self, u: f32) -> f32 {
+        from_power(u, self.kappa)
+    }
+
+    /// A linear working value back to the input's values: × the exposure scale, through
+    /// the sRGB curve for sRGB input.
+    #[inline(always)]
+    pub(crate) fn linear_to_output(&self, v: f32) -> f32 {
         // a weighted mean of samples ≤ f32::MAX: only rounding can take it past that
-        let v = from_power(u, self.kappa) * self.scale;
+        let v = v * self.scale;
         let v = if v > f32::MAX { f32::MAX } else { v };
         if self.srgb {
             srgb_255(v)

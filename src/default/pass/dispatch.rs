@@ -1,8 +1,9 @@
-//! [`filter_row`] built for each instruction set of [`Isa`], and the call that picks one:
-//! the crate's one `unsafe`.
+//! [`filter_row`] and the wide pass's [`wide::filter_row`] built for each instruction set
+//! of [`Isa`], and the calls that pick one: the crate's only `unsafe`.
 
 use super::kernel::{filter_row, PassPlanes};
 use crate::cpu::{Isa, AVX2_LANES, AVX512_LANES, BASE_LANES};
+use crate::default::wide::{self, Level};
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
@@ -54,6 +55,40 @@ pub(crate) fn filter_row_on<const N: usize, const M: usize, F: Fn(f32) -> f32>(
             // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the one
             // feature `filter_row_avx512` is built for.
             unsafe { filter_row_avx512(p, y, out, noisy, finish) }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn wide_row_avx2(level: &Level, y: usize, out: &mut [f32]) {
+    wide::filter_row(level, y, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn wide_row_avx512(level: &Level, y: usize, out: &mut [f32]) {
+    wide::filter_row(level, y, out);
+}
+
+/// [`wide::filter_row`] built for `isa`.
+#[allow(unsafe_code)]
+pub(crate) fn wide_row_on(isa: Isa, level: &Level, y: usize, out: &mut [f32]) {
+    match isa {
+        Isa::Base => wide::filter_row(level, y, out),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => {
+            debug_assert!(std::arch::is_x86_feature_detected!("avx2"));
+            // SAFETY: `Isa::Avx2` is only made when the CPU reports AVX2 (`Isa::detect`,
+            // `Isa::all`), the one feature `wide_row_avx2` is built for.
+            unsafe { wide_row_avx2(level, y, out) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => {
+            debug_assert!(std::arch::is_x86_feature_detected!("avx512f"));
+            // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the one
+            // feature `wide_row_avx512` is built for.
+            unsafe { wide_row_avx512(level, y, out) }
         }
     }
 }

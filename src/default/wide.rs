@@ -1,0 +1,372 @@
+//! The wide pass (docs/algorithm.md 4.4): with an albedo that carries information, the
+//! second pass's result is smoothed further, out to 31 pixels away, by five edge-avoiding
+//! à-trous iterations. Each iteration is a 3×3 kernel (¼, ½, ¼ in each direction) whose
+//! taps lie `2^level` pixels apart, weighted by how well a tap matches the centre in colour
+//! (relative to the centre's level, in z), in albedo and in normal. The render passes are
+//! what guards the edges: a flat wall, whose albedo and normal do not change, is averaged
+//! over 63×63 pixels, which removes the low-frequency grain a 9×9 window leaves; a texel
+//! or a change of surface stops it.
+
+use super::pass::{exp_neg, wide_row_on};
+use super::planes::Padded;
+use crate::cpu::Isa;
+use rayon::prelude::*;
+
+/// Iterations: taps 1, 2, 4, 8 and 16 pixels apart.
+pub(crate) const LEVELS: usize = 5;
+/// How far the wide pass reads: 1 + 2 + 4 + 8 + 16 pixels.
+pub(crate) const REACH: usize = (1 << LEVELS) - 1;
+/// The kernel's weights along each direction.
+const TAPS: [f32; 3] = [0.25, 0.5, 0.25];
+/// A tap's colour distance (L1 over the channels, in z) is divided by this fraction of the
+/// centre's mean z (plus [`COLOUR_FLOOR`]): loose, since the passes guard the edges, and
+/// relative, so that a bright light stays apart from its darker surroundings.
+pub(crate) const COLOUR_TOLERANCE: f32 = 0.2;
+/// See [`COLOUR_TOLERANCE`]; z is about 1 at the frame's median level.
+pub(crate) const COLOUR_FLOOR: f32 = 0.02;
+/// A tap's albedo distance (L1 over the three channels, in reflectance) is divided by this:
+/// strict, since it is what keeps texels apart.
+pub(crate) const ALBEDO_TOLERANCE: f32 = 0.02;
+/// A tap's normal distance (L1 of unit vectors) is divided by this.
+pub(crate) const NORMAL_TOLERANCE: f32 = 0.1;
+
+/// A feature plane and what its L1 distance is multiplied by.
+pub(crate) struct Guard<'a> {
+    pub(crate) plane: &'a Padded,
+    pub(crate) inv_tolerance: f32,
+}
+
+/// The wide pass over `values` (linear working values, one plane per colour channel,
+/// unpadded), in place, guarded by `guards`.
+pub(crate) fn wide_pass(values: &mut [Vec<f32>], width: usize, height: usize, guards: &[Guard]) {
+    wide_pass_on(Isa::detect(), values, width, height, guards);
+}
+
+/// [`wide_pass`] with its row loop built for `isa`.
+fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, guards: &[Guard]) {
+    let nc = values.len();
+    if nc == 0 || width == 0 || height == 0 {
+        return;
+    }
+    let guard_rows: Vec<Vec<&[f32]>> = guards.iter().map(|g| g.plane.rows()).collect();
+    let guard_planes = Extended::new(&guard_rows, width, |v| v);
+    let inv_tolerance: Vec<f32> = guards.iter().map(|g| g.inv_tolerance).collect();
+    // the result, row by row, each row holding the channels one after the other
+    let mut next = vec![0f32; width * height * nc];
+    for level in 0..LEVELS {
+        let value_rows: Vec<Vec<&[f32]>> = values.iter().map(|p| rows(p, width)).collect();
+        let z = Extended::new(&value_rows, width, |v| v.max(0.0).sqrt());
+        let v = Extended::new(&value_rows, width, |v| v);
+        let level = Level {
+            step: 1 << level,
+            width,
+            values: &v,
+            z: &z,
+            guards: &guard_planes,
+            inv_tolerance: &inv_tolerance,
+        };
+        next.par_chunks_mut(width * nc)
+            .enumerate()
+            .for_each(|(y, out)| wide_row_on(isa, &level, y, out));
+        for (c, plane) in values.iter_mut().enumerate() {
+            plane
+                .par_chunks_mut(width)
+                .zip(next.par_chunks(width * nc))
+                .for_each(|(o, n)| o.copy_from_slice(&n[c * width..(c + 1) * width]));
+        }
+    }
+}
+
+/// The rows of an unpadded plane `width` wide.
+fn rows(plane: &[f32], width: usize) -> Vec<&[f32]> {
+    plane.chunks_exact(width).collect()
+}
+
+/// The rows `dy` = −s, 0, s away from row `y` of every plane of `planes`.
+fn tap_rows(planes: &Extended, y: isize, s: isize) -> [Vec<&[f32]>; 3] {
+    [-s, 0, s].map(|dy| (0..planes.planes).map(|p| planes.row(p, y + dy)).collect())
+}
+
+/// Planes with [`BORDER`] samples on every side (and [`CHUNK`] more on the right) that
+/// repeat their border, so that a tap up to 16 pixels outside the image reads the nearest
+/// sample inside, as a clamp would. The planes' rows are interleaved (row y of every
+/// plane, then row y + 1 of every plane), so that the rows a tap reads do not all fall on
+/// the same cache sets, as the same offset into separate page-aligned planes would.
+pub(crate) struct Extended {
+    data: Vec<f32>,
+    stride: usize,
+    planes: usize,
+}
+
+/// The border of an [`Extended`] plane: at least the largest step.
+const BORDER: usize = 1 << (LEVELS - 1);
+
+impl Extended {
+    /// `f` of every sample of the planes whose rows are `rows[plane]`, `width` long.
+    fn new(rows: &[Vec<&[f32]>], width: usize, f: impl Fn(f32) -> f32 + Sync) -> Extended {
+        // CHUNK more on the right, so that the last chunk of a row may read a whole chunk
+        let stride = width + 2 * BORDER + CHUNK;
+        let planes = rows.len();
+        let height = rows.first().map_or(0, Vec::len);
+        let mut data = vec![0f32; stride * planes * (height + 2 * BORDER)];
+        if planes > 0 {
+            data.par_chunks_exact_mut(stride * planes)
+                .enumerate()
+                .for_each(|(y, out)| {
+                    let y = y.saturating_sub(BORDER).min(height - 1);
+                    for (out, p) in out.chunks_exact_mut(stride).zip(rows) {
+                        let row = p[y];
+                        let (left, rest) = out.split_at_mut(BORDER);
+                        let (mid, right) = rest.split_at_mut(width);
+                        left.iter_mut().for_each(|v| *v = f(row[0]));
+                        mid.iter_mut().zip(row).for_each(|(o, &v)| *o = f(v));
+                        right.iter_mut().for_each(|v| *v = f(row[width - 1]));
+                    }
+                });
+        }
+        Extended {
+            data,
+            stride,
+            planes,
+        }
+    }
+
+    /// Row `y` (from −[`BORDER`] to height − 1 + BORDER) of plane `p`, from column −BORDER.
+    #[inline(always)]
+    fn row(&self, p: usize, y: isize) -> &[f32] {
+        let start = ((y + BORDER as isize) as usize * self.planes + p) * self.stride;
+        &self.data[start..start + self.stride]
+    }
+}
+
+/// One iteration of the wide pass: its taps `step` apart, the values it averages and their
+/// z (one plane per colour channel), and the guards with their factors.
+pub(crate) struct Level<'a> {
+    step: usize,
+    width: usize,
+    values: &'a Extended,
+    z: &'a Extended,
+    guards: &'a Extended,
+    inv_tolerance: &'a [f32],
+}
+
+/// Pixels of a row taken at once: a chunk's running sums stay in registers while the taps
+/// are walked (four AVX-512 vectors, eight AVX2 ones, sixteen of SSE2).
+const CHUNK: usize = 64;
+
+/// The chunk of `row` that starts `offset` samples in.
+#[inline(always)]
+fn chunk(row: &[f32], offset: usize) -> &[f32; CHUNK] {
+    row[offset..offset + CHUNK].try_into().unwrap()
+}
+
+/// Row `y` of one iteration, into `out` (the channels' rows one after the other). Taps
+/// outside the image read its border (the planes are [`Extended`]). Every pixel's sums run
+/// over the taps, channels and guards in one fixed order, with no fused multiply-add,
+/// whatever the instruction set the loops over a chunk are vectorised for: the same bits
+/// on each. The last chunk of a row computes lanes past its end too (from the border's
+/// samples) and keeps only those inside.
+#[inline(always)]
+pub(crate) fn filter_row(level: &Level, y: usize, out: &mut [f32]) {
+    let Level {
+        step,
+        width,
+        values,
+        z,
+        guards,
+        inv_tolerance,
+    } = *level;
+    let nc = values.planes;
+    let inv_nc = 1.0 / nc as f32;
+    let (y, s) = (y as isize, step as isize);
+    let (zs, vs, gs) = (
+        tap_rows(z, y, s),
+        tap_rows(values, y, s),
+        tap_rows(guards, y, s),
+    );
+    for x0 in (0..width).step_by(CHUNK) {
+        let n = CHUNK.min(width - x0);
+        // column x of the image is BORDER + x in an extended row
+        let centre = BORDER + x0;
+        let mut zbar = [0f32; CHUNK];
+        for r in &zs[1] {
+            for (a, &v) in zbar.iter_mut().zip(chunk(r, centre)) {
+                *a += v;
+            }
+        }
+        let inv_colour = zbar.map(|v| 1.0 / (COLOUR_TOLERANCE * (v * inv_nc + COLOUR_FLOOR)));
+        let mut den = [0f32; CHUNK];
+        let mut acc = [[0f32; CHUNK]; 4];
+        for ky in 0..3 {
+            for (kx, &tap) in TAPS.iter().enumerate() {
+                let k = TAPS[ky] * tap;
+                let at = centre + kx * step - step;
+                if ky == 1 && kx == 1 {
+                    // the centre's own tap: every distance is 0, and exp_neg(0) is exactly 1
+                    den.iter_mut().for_each(|d| *d += k);
+                    for (r, a) in vs[1].iter().zip(acc.iter_mut()) {
+                        for (a, &v) in a.iter_mut().zip(chunk(r, centre)) {
+                            *a += k * v;
+                        }
+                    }
+                    continue;
+                }
+                let mut t = [0f32; CHUNK];
+                for (r, c) in zs[ky].iter().zip(&zs[1]) {
+                    for ((t, &a), &b) in t.iter_mut().zip(chunk(r, at)).zip(chunk(c, centre)) {
+                        *t += (a - b).abs();
+                    }
+                }
+                for (t, &i) in t.iter_mut().zip(&inv_colour) {
+                    *t *= i;
+                }
+                for ((r, c), &inv) in gs[ky].iter().zip(&gs[1]).zip(inv_tolerance) {
+                    for ((t, &a), &b) in t.iter_mut().zip(chunk(r, at)).zip(chunk(c, centre)) {
+                        *t += (a - b).abs() * inv;
+                    }
+                }
+                for (t, d) in t.iter_mut().zip(den.iter_mut()) {
+                    *t = k * exp_neg(*t);
+                    *d += *t;
+                }
+                for (r, a) in vs[ky].iter().zip(acc.iter_mut()) {
+                    for ((a, &w), &v) in a.iter_mut().zip(&t).zip(chunk(r, at)) {
+                        *a += w * v;
+                    }
+                }
+            }
+        }
+        // the centre's own tap has weight ¼, so den ≥ ¼
+        for (o, a) in out.chunks_exact_mut(width).zip(&acc) {
+            for ((o, &a), &d) in o[x0..x0 + n].iter_mut().zip(&a[..n]).zip(&den[..n]) {
+                *o = a / d;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::default::testing::planes;
+
+    /// The wide pass in f64 with the standard exp, pixel by pixel.
+    fn slow(values: &[Vec<f32>], w: usize, h: usize, guards: &[(Vec<f32>, f64)]) -> Vec<Vec<f64>> {
+        let mut v: Vec<Vec<f64>> = values
+            .iter()
+            .map(|p| p.iter().map(|&a| f64::from(a)).collect())
+            .collect();
+        let nc = v.len();
+        for level in 0..LEVELS {
+            let step = 1isize << level;
+            let z: Vec<Vec<f64>> = v
+                .iter()
+                .map(|p| p.iter().map(|a| a.max(0.0).sqrt()).collect())
+                .collect();
+            let mut next = v.clone();
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let i = (y * w as isize + x) as usize;
+                    let zbar = z.iter().map(|p| p[i]).sum::<f64>() / nc as f64;
+                    let tol = 0.2 * (zbar + 0.02);
+                    let (mut acc, mut den) = (vec![0f64; nc], 0f64);
+                    for ky in -1..=1isize {
+                        for kx in -1..=1isize {
+                            let yy = (y + ky * step).clamp(0, h as isize - 1);
+                            let xx = (x + kx * step).clamp(0, w as isize - 1);
+                            let j = (yy * w as isize + xx) as usize;
+                            let mut t = z.iter().map(|p| (p[j] - p[i]).abs()).sum::<f64>() / tol;
+                            for (g, inv) in guards {
+                                t += (f64::from(g[j]) - f64::from(g[i])).abs() * inv;
+                            }
+                            let k = |d: isize| if d == 0 { 0.5 } else { 0.25 };
+                            let wt = k(ky) * k(kx) * (-t.min(43.0)).exp();
+                            den += wt;
+                            for c in 0..nc {
+                                acc[c] += wt * v[c][j];
+                            }
+                        }
+                    }
+                    for c in 0..nc {
+                        next[c][i] = acc[c] / den;
+                    }
+                }
+            }
+            v = next;
+        }
+        v
+    }
+
+    #[test]
+    fn wide_pass_matches_slow_twin() {
+        // wide and narrow frames, so that the clamped taps of every level are met
+        for (w, h) in [(40, 37), (5, 70), (1, 9), (9, 1)] {
+            let values = planes(w, h, 3, 5);
+            let guide = planes(w, h, 2, 9);
+            let padded: Vec<Padded> = guide
+                .iter()
+                .map(|g| Padded::map(g, w, h, 4, |v| v))
+                .collect();
+            let guards = [
+                Guard {
+                    plane: &padded[0],
+                    inv_tolerance: 3.0,
+                },
+                Guard {
+                    plane: &padded[1],
+                    inv_tolerance: 0.5,
+                },
+            ];
+            let want = slow(
+                &values,
+                w,
+                h,
+                &[(guide[0].clone(), 3.0), (guide[1].clone(), 0.5)],
+            );
+            let mut first: Option<Vec<Vec<f32>>> = None;
+            for isa in Isa::all() {
+                let mut got = values.clone();
+                wide_pass_on(isa, &mut got, w, h, &guards);
+                for (g, s) in got.iter().zip(&want) {
+                    for (k, (&a, &b)) in g.iter().zip(s).enumerate() {
+                        assert!(
+                            (f64::from(a) - b).abs() <= 1e-4 * b.abs().max(1e-3),
+                            "{isa:?}, {w}×{h} sample {k}: {a} against {b}"
+                        );
+                    }
+                }
+                // the same bits for every instruction set
+                let bits = |v: &[Vec<f32>]| -> Vec<u32> {
+                    v.iter().flatten().map(|v| v.to_bits()).collect()
+                };
+                match &first {
+                    None => first = Some(got),
+                    Some(f) => assert_eq!(bits(&got), bits(f), "{isa:?}, {w}×{h}"),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_flat_frame_stays_flat_and_a_lone_value_keeps_its_place() {
+        let (w, h) = (33, 21);
+        let mut values = vec![vec![0.5f32; w * h]; 3];
+        wide_pass(&mut values, w, h, &[]);
+        assert!(values.iter().flatten().all(|&v| v == 0.5));
+        // a bright 2×2 spot 50× its surroundings stays where it is: the colour term keeps
+        // its taps apart from the background's
+        let mut values = vec![vec![0.1f32; w * h]; 3];
+        for (y, x) in [(10, 16), (10, 17), (11, 16), (11, 17)] {
+            values.iter_mut().for_each(|p| p[y * w + x] = 5.0);
+        }
+        let before: f32 = values[0].iter().sum();
+        wide_pass(&mut values, w, h, &[]);
+        let spot: f32 = [(10, 16), (10, 17), (11, 16), (11, 17)]
+            .iter()
+            .map(|(y, x)| values[0][y * w + x] - 0.1)
+            .sum();
+        assert!(spot > 0.99 * 4.0 * 4.9, "the spot kept {spot}");
+        let after: f32 = values[0].iter().sum();
+        assert!((after - before).abs() < 1e-3 * before, "{before} → {after}");
+    }
+}
