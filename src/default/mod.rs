@@ -488,7 +488,7 @@ fn second_pass(
 /// noise level, so its result moves up to max(7, 4 + 3) = 7; the second pass reads that
 /// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window). With an
 /// `albedo` (that carries information, 4.4) the wide pass reads the second pass's result
-/// [`wide::REACH`] (31) further: 42 at the defaults.
+/// 31 (1 + 2 + 4 + 8 + 16) further: 42 at the defaults.
 pub fn influence_radius(p: &Params, albedo: bool) -> usize {
     let noise = 3 + 1 + 3;
     let first = (noise).max(4 + FIRST_PASS_WINDOW.min(p.max_window) / 2);
