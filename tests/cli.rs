@@ -286,14 +286,29 @@ fn assert_same_bytes_across(
     variants: &[&str],
     run: impl Fn(&str, &Path, &Path) -> std::process::Output,
 ) {
+    assert_same_bytes_on(
+        &[("cornell", PNG16), ("cornell", EXR16)],
+        what,
+        variants,
+        run,
+    );
+}
+
+/// [`assert_same_bytes_across`] on the fixture frames `inputs` (scene, file name).
+fn assert_same_bytes_on(
+    inputs: &[(&str, &str)],
+    what: &str,
+    variants: &[&str],
+    run: impl Fn(&str, &Path, &Path) -> std::process::Output,
+) {
     let d = tmp();
-    for name in [PNG16, EXR16] {
+    for &(scene, name) in inputs {
         let ext = Path::new(name).extension().unwrap().to_str().unwrap();
         let outs: Vec<Vec<u8>> = variants
             .iter()
             .map(|v| {
                 let out = d.path().join(format!("{v}.{ext}"));
-                expect_code(&run(v, &fixture("cornell", name), &out), 0);
+                expect_code(&run(v, &fixture(scene, name), &out), 0);
                 fs::read(&out).unwrap()
             })
             .collect();
@@ -330,17 +345,20 @@ fn output_is_byte_identical_for_every_instruction_set() {
     assert_same_bytes_across(
         "instruction sets",
         &["base", "avx2", "avx512"],
-        |isa, input, out| {
-            std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
-                .args(["denoise", "-q"])
-                .arg(input)
-                .arg("-o")
-                .arg(out)
-                .env("AWAM_MAX_ISA", isa)
-                .output()
-                .unwrap()
-        },
+        denoise_on_isa,
     );
+}
+
+/// `awam denoise -q INPUT -o OUT` with the instruction set capped at `isa`.
+fn denoise_on_isa(isa: &str, input: &Path, out: &Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
+        .args(["denoise", "-q"])
+        .arg(input)
+        .arg("-o")
+        .arg(out)
+        .env("AWAM_MAX_ISA", isa)
+        .output()
+        .unwrap()
 }
 
 /// With render passes the second pass reads feature planes and the wide pass runs
@@ -348,32 +366,15 @@ fn output_is_byte_identical_for_every_instruction_set() {
 /// each, for a Mitsuba and a Blender frame.
 #[test]
 fn guided_output_is_byte_identical_for_every_instruction_set() {
-    let d = tmp();
-    for (scene, name) in [
-        ("checker_aov", "checker_aov_0004spp.exr"),
-        ("room", "room_0008spp.exr"),
-    ] {
-        let outs: Vec<Vec<u8>> = ["base", "avx2", "avx512"]
-            .iter()
-            .map(|isa| {
-                let out = d.path().join(format!("{isa}.exr"));
-                let run = std::process::Command::new(env!("CARGO_BIN_EXE_awam"))
-                    .args(["denoise", "-q"])
-                    .arg(fixture(scene, name))
-                    .arg("-o")
-                    .arg(&out)
-                    .env("AWAM_MAX_ISA", isa)
-                    .output()
-                    .unwrap();
-                expect_code(&run, 0);
-                fs::read(&out).unwrap()
-            })
-            .collect();
-        assert!(
-            outs.windows(2).all(|w| w[0] == w[1]),
-            "{name}: outputs differ across instruction sets"
-        );
-    }
+    assert_same_bytes_on(
+        &[
+            ("checker_aov", "checker_aov_0004spp.exr"),
+            ("room", "room_0008spp.exr"),
+        ],
+        "instruction sets",
+        &["base", "avx2", "avx512"],
+        denoise_on_isa,
+    );
 }
 
 #[test]

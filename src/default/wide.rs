@@ -51,12 +51,27 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
     let guard_rows: Vec<Vec<&[f32]>> = guards.iter().map(|g| g.plane.rows()).collect();
     let guard_planes = Extended::new(&guard_rows, width, |v| v);
     let inv_tolerance: Vec<f32> = guards.iter().map(|g| g.inv_tolerance).collect();
-    // the result, row by row, each row holding the channels one after the other
+    // each iteration's result, row by row, each row holding the channels one after the
+    // other; the next iteration reads it, and only the last is copied into `values`
     let mut next = vec![0f32; width * height * nc];
     for level in 0..LEVELS {
-        let value_rows: Vec<Vec<&[f32]>> = values.iter().map(|p| rows(p, width)).collect();
-        let z = Extended::new(&value_rows, width, |v| v.max(0.0).sqrt());
-        let v = Extended::new(&value_rows, width, |v| v);
+        let (z, v) = {
+            let value_rows: Vec<Vec<&[f32]>> = if level == 0 {
+                values.iter().map(|p| rows(p, width)).collect()
+            } else {
+                (0..nc)
+                    .map(|c| {
+                        next.chunks_exact(width * nc)
+                            .map(|r| &r[c * width..(c + 1) * width])
+                            .collect()
+                    })
+                    .collect()
+            };
+            (
+                Extended::new(&value_rows, width, |v| v.max(0.0).sqrt()),
+                Extended::new(&value_rows, width, |v| v),
+            )
+        };
         let level = Level {
             step: 1 << level,
             width,
@@ -68,12 +83,12 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
         next.par_chunks_mut(width * nc)
             .enumerate()
             .for_each(|(y, out)| wide_row_on(isa, &level, y, out));
-        for (c, plane) in values.iter_mut().enumerate() {
-            plane
-                .par_chunks_mut(width)
-                .zip(next.par_chunks(width * nc))
-                .for_each(|(o, n)| o.copy_from_slice(&n[c * width..(c + 1) * width]));
-        }
+    }
+    for (c, plane) in values.iter_mut().enumerate() {
+        plane
+            .par_chunks_mut(width)
+            .zip(next.par_chunks(width * nc))
+            .for_each(|(o, n)| o.copy_from_slice(&n[c * width..(c + 1) * width]));
     }
 }
 
