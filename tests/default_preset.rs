@@ -574,3 +574,39 @@ fn a_small_light_keeps_its_energy() {
         }
     }
 }
+
+#[test]
+fn a_light_at_the_frames_edge_keeps_its_corners_and_lights_nothing_beyond_it() {
+    // A noiseless rectangular light one row below the top of the frame, its profile as a
+    // Gaussian pixel filter leaves it (from a Mitsuba render): dim corners, outnumbered by
+    // dark neighbours, beside brighter pixels of the light. Before, the corners were
+    // replaced as fireflies (8.4 became 0.11), and the top row above the light took up to
+    // 1.9, 19× its level: the first pass's 3×3 guide, cut to the image, was half light there.
+    let (w, h) = (40, 24);
+    let mut plane = vec![0.1f32; w * h];
+    for (y, (left, inner, right)) in [
+        (1, (18.0, 23.5, 18.0)),
+        (2, (35.0, 52.3, 36.0)),
+        (3, (30.0, 52.3, 29.0)),
+        (4, (8.4, 17.5, 9.4)),
+    ] {
+        plane[y * w + 10] = left;
+        plane[y * w + 11..y * w + 23].fill(inner);
+        plane[y * w + 23] = right;
+    }
+    let img = Image::new(w, h, vec![plane.clone(); 3], None, Transfer::Linear).unwrap();
+    let out = awam::denoise(&img, &Params::DEFAULT).unwrap().image;
+    for c in 0..3 {
+        let o = &out.color[c];
+        for (x, v) in o[..w].iter().enumerate() {
+            assert!(*v < 0.15, "channel {c}: the top row took {v} at x {x}");
+        }
+        for (x, y) in [(10, 4), (23, 4), (10, 1), (23, 1)] {
+            let (got, was) = (o[y * w + x], plane[y * w + x]);
+            assert!(
+                (got / was - 1.0).abs() < 0.1,
+                "channel {c}: the corner at ({x}, {y}) went from {was} to {got}"
+            );
+        }
+    }
+}

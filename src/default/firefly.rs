@@ -148,6 +148,46 @@ fn single_scores(up: &[f32], mid: &[f32], down: &[f32], out: &mut [f32], k: f32)
     }
 }
 
+/// (dy, dx) of the eight neighbours of a pixel.
+const RING1: [(isize, isize); 8] = [
+    (-1, -1),
+    (-1, 0),
+    (-1, 1),
+    (0, -1),
+    (0, 1),
+    (1, -1),
+    (1, 0),
+    (1, 1),
+];
+
+/// A brighter neighbour vouches for a pixel only if the pixel's z is at least this
+/// fraction of the neighbour's (a quarter of its linear value): a sample that caught a
+/// light at the light's edge stays a firefly.
+const SLOPE_RATIO: f32 = 0.5;
+
+/// Whether the pixel at column `x` of the middle row of `at` (the luminance at (dy, dx)
+/// from it, for dy and dx from −2 to 2) has at least two neighbours brighter than itself
+/// whose own [`firefly_score`] is at most `k`: the corner pixel of a bright rectangle
+/// (a light), which its dark neighbours outnumber, has three; a firefly beside one other
+/// firefly has one.
+fn on_a_slope(at: &impl Fn(isize, isize, usize) -> f32, x: usize, k: f32) -> bool {
+    let c = at(0, 0, x);
+    let mut vouching = 0;
+    for (dy, dx) in RING1 {
+        let n = at(dy, dx, x);
+        if n > c && c >= SLOPE_RATIO * n {
+            let around = RING1.map(|(ey, ex)| at(dy + ey, dx + ex, x));
+            if firefly_score(n, around) <= k {
+                vouching += 1;
+                if vouching == 2 {
+                    return true;
+                }
+            }
+        }
+    }
+    false
+}
+
 /// 1 where a pixel of a row may be a blob firefly's centre, else 0: a local maximum of its
 /// 3×3 whose 16-pixel ring has at most one value within `near · c` of its value c (a
 /// necessary condition for [`blob_score`] to exceed K). `rows` are the rows y−2 … y+2,
@@ -211,11 +251,9 @@ fn firefly_members(
                 )
             },
             |(member, peak, lum), y| {
-                // the luminance of rows y-2 … y+2 (y-1 … y+1 without the blob test)
+                // the luminance of rows y-2 … y+2
                 for (r, out) in lum.chunks_exact_mut(stride).enumerate() {
-                    if blobs || (1..=3).contains(&r) {
-                        luminance_row(z, width, height, y as isize + r as isize - 2, out);
-                    }
+                    luminance_row(z, width, height, y as isize + r as isize - 2, out);
                 }
                 let lum = &*lum;
                 let at = |dy: isize, dx: isize, x: usize| {
@@ -228,6 +266,14 @@ fn firefly_members(
                 };
                 let (up, mid, down) = (row(-1), row(0), row(1));
                 single_scores(up, mid, down, member, k);
+                // A pixel with at least two brighter neighbours that are not fireflies
+                // themselves lies on the slope of something bright (the corner of a light),
+                // not apart from its neighbourhood.
+                for (x, m) in member.iter_mut().enumerate() {
+                    if *m > 0.0 && on_a_slope(&at, x, k) {
+                        *m = 0.0;
+                    }
+                }
                 // Blob centres: a cheap necessary condition first, over the row (a local
                 // maximum whose ring has at most one value within CANDIDATE_SLACK ·
                 // BLOB_RELATIVE_SPREAD · K · c of it), then the full score where it holds.
@@ -404,5 +450,67 @@ mod tests {
             let want = if c > med { dist[1] / spread } else { 0.0 };
             assert_eq!(firefly_score(c, nb), want, "window at {i}");
         }
+    }
+
+    /// Replaces fireflies in a grey frame of `rows` (one channel repeated three times) and
+    /// returns its linear values afterwards.
+    fn replaced(rows: &[&[f32]]) -> Vec<f32> {
+        let (w, h) = (rows[0].len(), rows.len());
+        let flat: Vec<f32> = rows.iter().flat_map(|r| r.iter().copied()).collect();
+        let mut lin: Vec<Padded> = (0..3).map(|_| Padded::map(&flat, w, h, 2, |v| v)).collect();
+        let mut z: Vec<Vec<f32>> = (0..3)
+            .map(|_| flat.iter().map(|v| v.sqrt()).collect())
+            .collect();
+        replace_fireflies(&mut lin, &mut z, w, h, 4.0, 1.0);
+        (0..w * h)
+            .map(|i| lin[0].data[lin[0].at(i % w, i / w)])
+            .collect()
+    }
+
+    #[test]
+    fn a_lights_corners_stay_and_a_sample_that_caught_its_edge_goes() {
+        // the top-left corner of a light as a Gaussian pixel filter leaves it (from a
+        // Mitsuba render): the corner pixel, 8.4, is outnumbered by dark neighbours but
+        // has three brighter ones that are part of the light
+        let light: [&[f32]; 6] = [
+            &[0.1, 0.1, 0.1, 0.1, 0.1, 0.1],
+            &[0.1, 0.1, 0.1, 0.1, 0.1, 0.1],
+            &[0.1, 0.1, 52.0, 52.0, 52.0, 52.0],
+            &[0.1, 0.1, 30.0, 52.0, 52.0, 52.0],
+            &[0.1, 0.1, 8.4, 18.0, 18.0, 18.0],
+            &[0.1, 0.1, 0.1, 0.1, 0.1, 0.1],
+        ];
+        let out = replaced(&light);
+        assert_eq!(out[4 * 6 + 2], 8.4, "the corner moved");
+        // a sample that hit a light of 52 from beside it (a box-filtered render at
+        // 16 spp): 2.8, a twentieth of its brighter neighbours, is noise
+        let edge: [&[f32]; 6] = [
+            &[0.1, 0.1, 0.1, 52.0, 52.0, 52.0],
+            &[0.1, 0.1, 0.1, 52.0, 52.0, 52.0],
+            &[0.1, 0.1, 2.8, 52.0, 52.0, 52.0],
+            &[0.1, 0.1, 0.1, 20.0, 52.0, 52.0],
+            &[0.1, 0.1, 0.1, 0.1, 0.1, 0.1],
+            &[0.1, 0.1, 0.1, 0.1, 0.1, 0.1],
+        ];
+        let out = replaced(&edge);
+        assert!(
+            out[2 * 6 + 2] < 0.5,
+            "the edge sample kept {}",
+            out[2 * 6 + 2]
+        );
+        // and a lone firefly beside another is replaced as before
+        let pair: [&[f32]; 5] = [
+            &[0.1, 0.1, 0.1, 0.1, 0.1],
+            &[0.1, 0.1, 0.1, 0.1, 0.1],
+            &[0.1, 0.1, 9.0, 30.0, 0.1],
+            &[0.1, 0.1, 0.1, 0.1, 0.1],
+            &[0.1, 0.1, 0.1, 0.1, 0.1],
+        ];
+        let out = replaced(&pair);
+        assert!(
+            out[2 * 5 + 2] < 0.5 && out[2 * 5 + 3] < 0.5,
+            "{:?}",
+            &out[10..15]
+        );
     }
 }

@@ -1,7 +1,7 @@
 //! The local noise level (docs/algorithm.md 3.4), which sets every photometric weight's
 //! scale: σ_I is a multiple of it.
 
-use super::planes::{box_mean_into, replicated_row};
+use super::planes::{box_mean_into, replicated_row, Edges};
 use rayon::prelude::*;
 
 /// Floor of the local noise level in z units (z is about 1 at the image's median level),
@@ -69,6 +69,7 @@ pub(crate) fn inverse_noise_sigma(
         width,
         height,
         NOISE_RADIUS,
+        Edges::Cut,
         &mut tmp,
         inv.chunks_exact_mut(width).collect(),
         |v| (1.0 / (sigma_i * (v.sqrt() + NOISE_FLOOR))).min(f32::MAX),

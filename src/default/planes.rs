@@ -109,22 +109,43 @@ pub(crate) fn replicated_row(
     out[width + 1] = src[width - 1];
 }
 
-/// `f((Σ over the (2r+1)² window cut to the image) / count)` of `plane`, separably, into
-/// the rows `out`; `tmp` is scratch of the plane's size.
+/// What a box mean does with the part of a window outside the image.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Edges {
+    /// The window is cut to the image: the mean is over the samples that exist.
+    Cut,
+    /// Rows and columns outside the image repeat the image's edge.
+    Repeat,
+}
+
+/// `f((Σ over the (2r+1)² window) / count)` of `plane`, separably, into the rows `out`,
+/// the window's part outside the image treated as `edges` says; `tmp` is scratch of the
+/// plane's size.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn box_mean_into(
     plane: &[f32],
     width: usize,
     height: usize,
     r: usize,
+    edges: Edges,
     tmp: &mut [f32],
     out: Vec<&mut [f32]>,
     f: impl Fn(f32) -> f32 + Sync,
 ) {
     tmp.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let src = &plane[y * width..(y + 1) * width];
-        let edge = |x: usize| {
-            let (a, b) = (x.saturating_sub(r), (x + r + 1).min(width));
-            src[a..b].iter().sum::<f32>() / (b - a) as f32
+        let edge = |x: usize| match edges {
+            Edges::Cut => {
+                let (a, b) = (x.saturating_sub(r), (x + r + 1).min(width));
+                src[a..b].iter().sum::<f32>() / (b - a) as f32
+            }
+            Edges::Repeat => {
+                let mut sum = 0f32;
+                for xx in x as isize - r as isize..=(x + r) as isize {
+                    sum += src[xx.clamp(0, width as isize - 1) as usize];
+                }
+                sum / (2 * r + 1) as f32
+            }
         };
         if width <= 2 * r {
             row.iter_mut().enumerate().for_each(|(x, o)| *o = edge(x));
@@ -147,11 +168,22 @@ pub(crate) fn box_mean_into(
     });
     let tmp = &*tmp;
     out.into_par_iter().enumerate().for_each(|(y, row)| {
-        let (a, b) = (y.saturating_sub(r), (y + r + 1).min(height));
-        // rows added in order, so each sum is the same as a per-pixel loop over a..b
-        row.copy_from_slice(&tmp[a * width..(a + 1) * width]);
+        // the rows of the window, added in order, so each sum is the same as a per-pixel
+        // loop over them
+        let (a, b) = match edges {
+            Edges::Cut => (
+                y.saturating_sub(r) as isize,
+                (y + r + 1).min(height) as isize,
+            ),
+            Edges::Repeat => (y as isize - r as isize, (y + r + 1) as isize),
+        };
+        let at = |yy: isize| {
+            let yy = yy.clamp(0, height as isize - 1) as usize;
+            &tmp[yy * width..(yy + 1) * width]
+        };
+        row.copy_from_slice(at(a));
         for yy in a + 1..b {
-            for (o, t) in row.iter_mut().zip(&tmp[yy * width..(yy + 1) * width]) {
+            for (o, t) in row.iter_mut().zip(at(yy)) {
                 *o += t;
             }
         }
@@ -160,8 +192,8 @@ pub(crate) fn box_mean_into(
     });
 }
 
-/// The `r`-radius box mean of each plane of `z` (windows cut to the image), as padded
-/// planes with a border of `pad`.
+/// The `r`-radius box mean of each plane of `z` (outside the image, its edges repeat), as
+/// padded planes with a border of `pad`.
 pub(crate) fn box_means(
     z: &[Vec<f32>],
     width: usize,
@@ -173,8 +205,76 @@ pub(crate) fn box_means(
     z.iter()
         .map(|plane| {
             let mut g = Padded::zeros(width, height, pad);
-            box_mean_into(plane, width, height, r, &mut tmp, g.rows_mut(), |v| v);
+            box_mean_into(
+                plane,
+                width,
+                height,
+                r,
+                Edges::Repeat,
+                &mut tmp,
+                g.rows_mut(),
+                |v| v,
+            );
             g
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::default::testing::planes;
+
+    /// The box mean pixel by pixel, in f64.
+    fn slow(p: &[f32], w: usize, h: usize, r: usize, edges: Edges) -> Vec<f64> {
+        let r = r as isize;
+        let mut out = Vec::with_capacity(w * h);
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let (mut sum, mut n) = (0f64, 0f64);
+                for yy in y - r..=y + r {
+                    for xx in x - r..=x + r {
+                        let inside = (0..h as isize).contains(&yy) && (0..w as isize).contains(&xx);
+                        if edges == Edges::Repeat || inside {
+                            let (cy, cx) =
+                                (yy.clamp(0, h as isize - 1), xx.clamp(0, w as isize - 1));
+                            sum += f64::from(p[(cy * w as isize + cx) as usize]);
+                            n += 1.0;
+                        }
+                    }
+                }
+                out.push(sum / n);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn box_means_match_the_slow_twin_at_every_edge() {
+        for (w, h) in [(17, 11), (3, 9), (1, 1), (6, 2)] {
+            let p = planes(w, h, 1, 3).remove(0);
+            for r in [1, 3] {
+                for edges in [Edges::Cut, Edges::Repeat] {
+                    let mut tmp = vec![0f32; w * h];
+                    let mut out = vec![0f32; w * h];
+                    box_mean_into(
+                        &p,
+                        w,
+                        h,
+                        r,
+                        edges,
+                        &mut tmp,
+                        out.chunks_exact_mut(w).collect(),
+                        |v| v,
+                    );
+                    for (k, (&a, b)) in out.iter().zip(slow(&p, w, h, r, edges)).enumerate() {
+                        assert!(
+                            (f64::from(a) - b).abs() < 1e-5 * b.abs().max(1.0),
+                            "{w}×{h} r {r} sample {k}: {a} against {b}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 }
