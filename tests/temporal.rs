@@ -100,10 +100,10 @@ fn a_still_shot_flickers_less_and_scores_higher() {
     let (ps, fs) = scores("static", &spatial);
     let (pt, ft) = scores("static", &temporal);
     eprintln!("spatial {ps:.2?} flicker {fs:.2}; temporal {pt:.2?} flicker {ft:.2}");
-    // measured: flicker 3.46 -> 1.39 (OIDN's: 2.99), mean PSNR 32.32 -> 32.75 dB, every
-    // frame +0.25 dB or more (before the light-corner rule and the first guide's repeated
-    // edge, docs/algorithm.md 3.3 and 3.5, which raised both modes: 3.78 -> 1.57,
-    // 31.67 -> 32.20 dB, +0.35 dB or more)
+    // measured: flicker 3.46 -> 1.71 (OIDN's: 2.99; 1.39 before sparks were put back,
+    // docs/algorithm.md 5 step 3), mean PSNR 32.32 -> 33.06 dB, every frame +0.41 dB or
+    // more (+0.25 before the sparks; before the light-corner rule and the first guide's
+    // repeated edge, 3.3 and 3.5, which raised both modes: 3.78 -> 1.57, 31.67 -> 32.20 dB)
     assert!(ft < 0.5 * fs, "flicker {ft:.2} against {fs:.2} alone");
     for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pt)) {
         assert!(
@@ -124,7 +124,7 @@ fn a_moving_shot_keeps_its_quality() {
     let (ps, _) = scores("pan", &spatial);
     let (pt, _) = scores("pan", &temporal);
     eprintln!("spatial {ps:.2?}; temporal {pt:.2?}");
-    // measured: −0.003 to +0.65 dB over the spatial mode per frame (mean 32.42 -> 32.67):
+    // measured: −0.003 to +0.65 dB over the spatial mode per frame (mean 32.42 -> 32.69):
     // the neighbours are moved onto the frame, and what still differs is rejected, not
     // smeared (without the motion search its worst frame was 0.34 dB below the spatial
     // mode). Two frames are even: the lamp moves, and the wall beside it is lit a little
@@ -430,5 +430,91 @@ fn a_moving_lamp_leaves_no_trail() {
                 1001 + j
             );
         }
+    }
+}
+
+/// A still frame of diffuse noise (each sample the mean of 8 exponential draws) around a
+/// level of 0.05 or 0.1 in 6×6 tiles (the same tiles in every frame: something for the
+/// motion search to hold on to), with a spark of `spark` at each of `at`.
+fn sparkling(seed: u64, at: &[(usize, usize)], spark: f32) -> awam::Image {
+    let (w, h) = (48, 40);
+    let mut tiles = common::Rng(7);
+    let level: Vec<f32> = (0..8 * 7)
+        .map(|_| if tiles.unit() < 0.5 { 0.05 } else { 0.1 })
+        .collect();
+    let mut rng = common::Rng(seed);
+    let plane: Vec<f32> = (0..w * h)
+        .map(|i| {
+            let s: f64 = (0..8).map(|_| -(1.0 - rng.unit()).ln()).sum();
+            level[(i / w / 6) * 8 + (i % w) / 6] * (s / 8.0) as f32
+        })
+        .collect();
+    let mut color = vec![plane; 3];
+    for &(x, y) in at {
+        for c in color.iter_mut() {
+            c[y * w + x] = spark;
+        }
+    }
+    awam::Image::new(w, h, color, None, awam::Transfer::Linear).unwrap()
+}
+
+#[test]
+fn a_spark_that_recurs_in_place_is_light_and_a_lone_one_is_noise() {
+    // A caustic too small for one frame's samples shows as the same firefly in several
+    // frames: at (20, 20) in three frames of five. A firefly of diffuse noise, at (10, 10)
+    // in one frame, is noise. Each frame alone loses both; temporal filtering keeps the
+    // first (the frames' mean there is 3/5 of the spark) and still removes the second.
+    let spark = 2.0f32;
+    let p = Params::DEFAULT;
+    let images: Vec<awam::Image> = (0..5)
+        .map(|f| {
+            let mut at = Vec::new();
+            if f != 2 && f != 4 {
+                at.push((20, 20));
+            }
+            if f == 2 {
+                at.push((10, 10));
+            }
+            sparkling(100 + f as u64, &at, spark)
+        })
+        .collect();
+    let frames: Vec<awam::Frame> = images
+        .iter()
+        .map(|i| awam::Frame::prepare(i, &awam::Guides::NONE, &p).unwrap())
+        .collect();
+    let w = images[0].width;
+    // the light the temporal output holds beyond the spatial one in the 7×7 box around a
+    // pixel (the spatial mode removes every spark)
+    let energy = |t: &awam::Image, alone: &awam::Image, (x, y): (usize, usize)| -> f32 {
+        let mut e = 0.0;
+        for yy in y - 3..=y + 3 {
+            for xx in x - 3..=x + 3 {
+                e += t.color[0][yy * w + xx] - alone.color[0][yy * w + xx];
+            }
+        }
+        e
+    };
+    let excess = spark - 0.1;
+    for (centre, image) in images.iter().enumerate() {
+        let alone = awam::denoise(image, &p).unwrap().image;
+        let with: Vec<Option<&awam::Frame>> = frames.iter().map(Some).collect();
+        let t = awam::denoise_temporal(image, &with, centre, &p)
+            .unwrap()
+            .image;
+        for spot in [(20, 20), (10, 10)] {
+            let v = alone.color[0][spot.1 * w + spot.0];
+            assert!(v < 0.3, "frame {centre} alone kept {v} at {spot:?}");
+        }
+        let kept = energy(&t, &alone, (20, 20));
+        assert!(
+            kept > 0.5 * 0.6 * excess,
+            "frame {centre}: the recurring spark kept {kept} of {}",
+            0.6 * excess
+        );
+        let lone = energy(&t, &alone, (10, 10));
+        assert!(
+            lone.abs() < 0.2 * excess,
+            "frame {centre}: the lone firefly kept {lone}"
+        );
     }
 }

@@ -309,7 +309,7 @@ fn firefly_members(
 /// firefly's 3×3 core that is above the per-channel median of the blob's 16-pixel ring
 /// moves towards it, both by their membership in "firefly" (where both apply, the lower
 /// value wins). Returns the firefly mask (255 where a pixel moved with a membership of at
-/// least 0.5).
+/// least 0.5) and, for each pixel of the mask, its linear values before the move.
 pub(crate) fn replace_fireflies(
     lin: &mut [Padded],
     z: &mut [Vec<f32>],
@@ -317,7 +317,7 @@ pub(crate) fn replace_fireflies(
     height: usize,
     k: f32,
     blob_w: f32,
-) -> Vec<u8> {
+) -> (Vec<u8>, Vec<Spark>) {
     let (singles, blobs): (Vec<_>, Vec<_>) = firefly_members(z, width, height, k, blob_w > 0.0)
         .into_iter()
         .unzip();
@@ -397,6 +397,7 @@ pub(crate) fn replace_fireflies(
     // where several moves meet, the lowest value of each channel and the largest membership
     moves.sort_by_key(|mv| mv.0);
     let mut mask = vec![0u8; width * height];
+    let mut sparks = Vec::new();
     let mut j = 0;
     while j < moves.len() {
         let i = moves[j].0;
@@ -411,6 +412,7 @@ pub(crate) fn replace_fireflies(
             e += 1;
         }
         let (x, y) = (i % width, i / width);
+        let before: Vec<f32> = lin.iter().map(|p| p.data[p.at(x, y)]).collect();
         let mut moved = false;
         for (c, v) in vals.into_iter().enumerate() {
             let idx = lin[c].at(x, y);
@@ -420,11 +422,15 @@ pub(crate) fn replace_fireflies(
         }
         if moved && m >= 0.5 {
             mask[i] = 255;
+            sparks.push((i, before));
         }
         j = e;
     }
-    mask
+    (mask, sparks)
 }
+
+/// A pixel the firefly stage moved (its index in the frame) and its values before.
+pub(crate) type Spark = (usize, Vec<f32>);
 
 #[cfg(test)]
 mod tests {
@@ -461,7 +467,7 @@ mod tests {
         let mut z: Vec<Vec<f32>> = (0..3)
             .map(|_| flat.iter().map(|v| v.sqrt()).collect())
             .collect();
-        replace_fireflies(&mut lin, &mut z, w, h, 4.0, 1.0);
+        let _ = replace_fireflies(&mut lin, &mut z, w, h, 4.0, 1.0);
         (0..w * h)
             .map(|i| lin[0].data[lin[0].at(i % w, i / w)])
             .collect()

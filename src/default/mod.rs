@@ -70,6 +70,9 @@ pub(crate) struct Prepared {
     /// The first pass's result in z, padded: the second pass's guide.
     guide: Vec<Padded>,
     firefly_mask: Vec<u8>,
+    /// The pixels of the firefly mask with their values before the firefly stage, v^κ:
+    /// temporal filtering (section 5) puts back those that recur across frames.
+    sparks: Vec<firefly::Spark>,
     counts: crate::sanitize::Counts,
     width: usize,
     height: usize,
@@ -130,11 +133,21 @@ fn prepare_working(
     // an accumulation (section 5) is of frames whose fireflies were replaced already; a
     // second replacement takes real light from the frames' mean (0.1 dB on both fixture
     // shots, and more flicker)
-    let firefly_mask = if accumulated {
-        vec![0u8; w * h]
+    let (firefly_mask, sparks) = if accumulated {
+        (vec![0u8; w * h], Vec::new())
     } else {
         firefly::replace_fireflies(&mut linear, &mut z, w, h, k, blobs)
     };
+    let kappa = space.kappa();
+    let sparks = sparks
+        .into_iter()
+        .map(|(i, v)| {
+            (
+                i,
+                v.into_iter().map(|v| working::to_power(v, kappa)).collect(),
+            )
+        })
+        .collect();
     // 3.4: ... and damps the stride-one differences the noise level is measured by
     let gain = correlation::noise_gain(rho);
     let mut inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
@@ -189,6 +202,7 @@ fn prepare_working(
         features,
         guide,
         firefly_mask,
+        sparks,
         counts: entered.counts,
         width: w,
         height: h,
@@ -282,10 +296,7 @@ fn pass_planes(guides: &Guides) -> Vec<&Vec<f32>> {
 /// The neighbours of `others` that [`Prepared::matches`] `centre`, in its units and moved
 /// onto it, each with its albedo and normal planes moved alike and whether it followed
 /// motion vectors.
-fn moved_neighbours<'a>(
-    centre: &'a Prepared,
-    others: &'a [Neighbour<'a>],
-) -> Vec<(InCentreUnits<'static>, Vec<Vec<f32>>, bool)> {
+fn moved_neighbours<'a>(centre: &'a Prepared, others: &'a [Neighbour<'a>]) -> Vec<MovedNeighbour> {
     others
         .iter()
         .filter(|o| o.dt > 0 && centre.matches(o.frame))
@@ -297,9 +308,37 @@ fn moved_neighbours<'a>(
                 .into_iter()
                 .map(|p| temporal::warped_unpadded(p, w, h, &field))
                 .collect();
-            (moved, passes, o.along.is_some())
+            let r = o.frame.space.scale() / centre.space.scale();
+            let scale = working::to_power(r, centre.space.kappa());
+            let sparks = temporal::moved_sparks(&o.frame.sparks, &field, w, h, scale);
+            MovedNeighbour {
+                planes: moved,
+                passes,
+                sparks,
+                along: o.along.is_some(),
+            }
         })
         .collect()
+}
+
+/// A neighbour moved onto the centre and in its units: its planes, its render passes, its
+/// sparks, and whether it followed motion vectors.
+struct MovedNeighbour {
+    planes: InCentreUnits<'static>,
+    passes: Vec<Vec<f32>>,
+    sparks: Vec<firefly::Spark>,
+    along: bool,
+}
+
+/// Puts `sparks[k]` for each `k` of `which` back into the padded `planes`.
+fn put_back(planes: &mut [Padded], sparks: &[firefly::Spark], which: &[usize]) {
+    for &k in which {
+        let (i, v) = &sparks[k];
+        for (plane, &v) in planes.iter_mut().zip(v) {
+            let at = plane.at(i % plane.width, i / plane.width);
+            plane.data[at] = v;
+        }
+    }
 }
 
 /// Temporal filtering (section 5) of `centre`, a frame prepared from `input` and its
@@ -315,23 +354,51 @@ pub(crate) fn finish_temporal(
     others: &[Neighbour],
     p: &Params,
 ) -> Result<Denoised> {
-    let moved = moved_neighbours(centre, others);
+    let mut moved = moved_neighbours(centre, others);
     if moved.is_empty() {
         return finish(input, centre, p);
+    }
+    // sparks that recur in the same place across the frames are light (a caustic, a small
+    // highlight), not noise: each frame's are put back, so that the frames average them
+    let (w, h) = (centre.width, centre.height);
+    let recurring = {
+        let lists: Vec<&[firefly::Spark]> = std::iter::once(&centre.sparks[..])
+            .chain(moved.iter().map(|m| &m.sparks[..]))
+            .collect();
+        temporal::recurring_sparks(&lists, w * h)
+    };
+    let centre_values = if recurring[0].is_empty() {
+        Planes::Own(&centre.values)
+    } else {
+        // a copy (× 1 is exact) with the sparks put back
+        let mut v: Vec<Padded> = centre.values.iter().map(|pl| pl.scaled(1.0)).collect();
+        put_back(&mut v, &centre.sparks, &recurring[0]);
+        Planes::Scaled(v)
+    };
+    for (m, which) in moved.iter_mut().zip(&recurring[1..]) {
+        if let Planes::Scaled(values) = &mut m.planes.values {
+            put_back(values, &m.sparks, which);
+        }
     }
     let own: Vec<&[f32]> = pass_planes(guides).into_iter().map(|p| &p[..]).collect();
     let neighbours: Vec<temporal::Moved> = moved
         .iter()
-        .map(|(o, passes, _)| temporal::Moved {
-            values: &o.values,
-            guide: &o.guide,
-            features: &o.features,
-            passes: passes.iter().map(|p| &p[..]).collect(),
-            dt: o.dt,
+        .map(|m| temporal::Moved {
+            values: &m.planes.values,
+            guide: &m.planes.guide,
+            features: &m.planes.features,
+            passes: m.passes.iter().map(|p| &p[..]).collect(),
+            dt: m.planes.dt,
         })
         .collect();
-    let (linear, mut passes) =
-        temporal::accumulated(centre, &own, &neighbours, centre.space.kappa());
+    let (linear, mut passes) = temporal::accumulated(
+        centre,
+        &centre_values,
+        &own,
+        &neighbours,
+        centre.space.kappa(),
+    );
+    drop(centre_values);
     drop(neighbours);
     let z = linear.iter().map(Padded::sqrt_unpadded).collect();
     let entered = working::Entered {
@@ -352,8 +419,8 @@ pub(crate) fn finish_temporal(
     };
     let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true)?;
     acc.firefly_mask = centre.firefly_mask.clone();
-    let along_vectors = moved.iter().filter(|(_, _, along)| *along).count();
-    let converted: Vec<InCentreUnits> = moved.into_iter().map(|(o, _, _)| o).collect();
+    let along_vectors = moved.iter().filter(|m| m.along).count();
+    let converted: Vec<InCentreUnits> = moved.into_iter().map(|m| m.planes).collect();
     // the moved neighbours' own samples, beside the accumulation's, only without render
     // passes: with them, the accumulation alone is about 2 dB better on both Blender shots
     // at --temporal 3, where without passes the samples gain 0.2-0.4 dB

@@ -13,6 +13,7 @@
 //!   samples from other frames look less alike than they are, and its residual passes into
 //!   the output as flicker.
 
+use super::firefly::Spark;
 use super::pass::exp_neg;
 use super::planes::Padded;
 use rayon::prelude::*;
@@ -288,6 +289,65 @@ fn source(x: usize, y: usize, d: (i32, i32), w: usize, h: usize) -> (usize, usiz
     (xs, ys)
 }
 
+/// A neighbour's sparks (the pixels its firefly stage moved, with their values before,
+/// [`super::firefly::Spark`]) moved by `field` like its planes and × `scale`: every pixel
+/// of the `w × h` centre whose source is a spark, with that spark's values.
+pub(crate) fn moved_sparks(
+    sparks: &[Spark],
+    field: &[(i32, i32)],
+    w: usize,
+    h: usize,
+    scale: f32,
+) -> Vec<Spark> {
+    if sparks.is_empty() {
+        return Vec::new();
+    }
+    let mut at = vec![u32::MAX; w * h];
+    for (k, (i, _)) in sparks.iter().enumerate() {
+        at[*i] = k as u32;
+    }
+    let mut out = Vec::new();
+    for (p, d) in field.iter().enumerate() {
+        let (xs, ys) = source(p % w, p / w, *d, w, h);
+        let k = at[ys * w + xs];
+        if k != u32::MAX {
+            out.push((p, sparks[k as usize].1.iter().map(|v| v * scale).collect()));
+        }
+    }
+    out
+}
+
+/// A spark counts as light rather than noise if the same pixel (after the neighbours are
+/// moved onto the centre) holds a spark in at least this many of the window's frames, the
+/// centre's included: a caustic or a highlight too small for one frame's samples, which
+/// each frame shows as the same firefly. On the Mitsuba shots diffuse fireflies hit about
+/// 1 pixel in 1000 per frame, so three in one place are rarely chance. Counting sparks
+/// within one pixel instead also put back the scattered sparks of a dim caustic along the
+/// frame's edge, which then flickered (1.88 against 1.32 at `--temporal 3` on the still
+/// shot); four frames instead of three gained less and flickered more there.
+pub(crate) const SPARK_FRAMES: u8 = 3;
+
+/// Which sparks of each of `frames` (the centre's, then every moved neighbour's, all on the
+/// centre's grid of `n` pixels, at most one per pixel in each) recur: those whose pixel
+/// holds a spark in at least [`SPARK_FRAMES`] of the frames. Returns, per frame, the
+/// indices into its list.
+pub(crate) fn recurring_sparks(frames: &[&[Spark]], n: usize) -> Vec<Vec<usize>> {
+    let mut count = vec![0u8; n];
+    for sparks in frames {
+        for (i, _) in sparks.iter() {
+            count[*i] = count[*i].saturating_add(1);
+        }
+    }
+    frames
+        .iter()
+        .map(|sparks| {
+            (0..sparks.len())
+                .filter(|&k| count[sparks[k].0] >= SPARK_FRAMES)
+                .collect()
+        })
+        .collect()
+}
+
 /// `plane` moved by `field` ([`per_pixel`] or [`along_vectors`]): each pixel p takes the
 /// value at p + d of its d, coordinates clamped to the image; the padding zero.
 pub(crate) fn warped(plane: &Padded, field: &[(i32, i32)]) -> Padded {
@@ -343,7 +403,8 @@ pub(crate) struct Moved<'a> {
 /// average in (2, 5 and 12 measured within 0.1 dB of 8 there).
 const PASS_MATCH: f32 = 8.0;
 
-/// The centre's working values (linear, padded) accumulated with its neighbours' (`others`,
+/// The centre's working values (`centre_values`, v^κ, padded; its own, or with sparks put
+/// back) as linear values accumulated with its neighbours' (`others`,
 /// moved onto the centre and in its units) pixel by pixel, and its render passes `passes`
 /// (unpadded albedo and normal planes) with theirs. A neighbour dt frames away weighs
 /// exp(−dt · D · inv_sigma), D the mean over the 3×3 patch around the pixel of the L1
@@ -354,6 +415,7 @@ const PASS_MATCH: f32 = 8.0;
 /// padding stays zero.
 pub(crate) fn accumulated(
     centre: &super::Prepared,
+    centre_values: &[Padded],
     passes: &[&[f32]],
     others: &[Moved],
     kappa: f64,
@@ -410,7 +472,7 @@ pub(crate) fn accumulated(
                 // the patch's top left corner (the padding is at least 1: --max-window ≥ 3)
                 let corner = i - stride - 1;
                 for (c, v) in sum.iter_mut().enumerate() {
-                    *v = lin(centre.values[c].data[i]);
+                    *v = lin(centre_values[c].data[i]);
                 }
                 for (k, v) in pass_sum.iter_mut().enumerate() {
                     *v = passes[k][j];
@@ -465,6 +527,27 @@ mod tests {
 
     fn padded(plane: &[f32], w: usize, h: usize, pad: usize) -> Vec<Padded> {
         vec![Padded::map(plane, w, h, pad, |v| v)]
+    }
+
+    #[test]
+    fn sparks_recur_only_where_three_frames_hold_one_and_move_with_their_frame() {
+        let v = |a: f32| vec![a, a, a];
+        let centre = vec![(5, v(1.0)), (9, v(2.0))];
+        let a = vec![(5, v(3.0)), (7, v(1.0))];
+        let b = vec![(5, v(4.0)), (7, v(1.0)), (9, v(1.0))];
+        let got = recurring_sparks(&[&centre, &a, &b], 16);
+        // pixel 5 in all three; 7 and 9 in two each
+        assert_eq!(got, vec![vec![0], vec![0], vec![0]]);
+        let d = vec![(9, v(1.0))];
+        let got = recurring_sparks(&[&centre, &a, &b, &d], 16);
+        assert_eq!(got, vec![vec![0, 1], vec![0], vec![0, 2], vec![0]]);
+        // a 4×4 neighbour moved one pixel: each centre pixel takes (x + 1, y)
+        let field = vec![(1, 0); 16];
+        let moved = moved_sparks(&[(6, v(2.0))], &field, 4, 4, 0.5);
+        assert_eq!(moved, vec![(5, v(1.0))]);
+        // at the right edge the source is clamped, as the planes' are
+        let moved = moved_sparks(&[(7, v(2.0))], &field, 4, 4, 1.0);
+        assert_eq!(moved, vec![(6, v(2.0)), (7, v(2.0))]);
     }
 
     #[test]
@@ -683,7 +766,7 @@ mod tests {
             }
         }
         let others = [moved(&a, &ap, 1), moved(&b, &bp, 2)];
-        let (got, got_passes) = accumulated(&c, &refs(&cp), &others, 1.0);
+        let (got, got_passes) = accumulated(&c, &c.values, &refs(&cp), &others, 1.0);
         let (want, want_passes) = accumulated_slow(&c, &refs(&cp), &others);
         for ch in 0..3 {
             for (i, (g, v)) in got[ch].rows().concat().iter().zip(&want[ch]).enumerate() {
@@ -714,7 +797,7 @@ mod tests {
             w * h
         );
         // the same frame twice is itself; a frame unlike it adds nothing
-        let (same, same_passes) = accumulated(&c, &refs(&cp), &[moved(&c, &cp, 1)], 1.0);
+        let (same, same_passes) = accumulated(&c, &c.values, &refs(&cp), &[moved(&c, &cp, 1)], 1.0);
         assert_eq!(same[0].data, c.values[0].data);
         assert_eq!(same_passes, cp);
         let far: Vec<Padded> = c.guide.iter().map(|g| g.scaled(1e6)).collect();
@@ -722,12 +805,13 @@ mod tests {
             guide: &far,
             ..moved(&a, &ap, 1)
         };
-        let (values, passes) = accumulated(&c, &refs(&cp), &[unlike], 1.0);
+        let (values, passes) = accumulated(&c, &c.values, &refs(&cp), &[unlike], 1.0);
         assert_eq!(values[1].data, c.values[1].data);
         assert_eq!(passes, cp);
         // without passes, only the values
         let (_, none) = accumulated(
             &c,
+            &c.values,
             &[],
             &[Moved {
                 passes: Vec::new(),
