@@ -496,11 +496,20 @@ fn a_spark_that_recurs_in_place_is_light_and_a_lone_one_is_noise() {
     };
     let excess = spark - 0.1;
     for (centre, image) in images.iter().enumerate() {
-        let alone = awam::denoise(image, &p).unwrap().image;
+        let alone = awam::denoise(image, &p).unwrap();
         let with: Vec<Option<&awam::Frame>> = frames.iter().map(Some).collect();
-        let t = awam::denoise_temporal(image, &with, centre, &p)
-            .unwrap()
-            .image;
+        let t = awam::denoise_temporal(image, &with, centre, &p).unwrap();
+        // the firefly mask shows what was taken out: the lone firefly, not the spark
+        // put back
+        let (spark_at, lone_at) = (20 * w + 20, 10 * w + 10);
+        if centre != 2 && centre != 4 {
+            assert_eq!(alone.firefly_mask[spark_at], 255, "frame {centre} alone");
+            assert_eq!(t.firefly_mask[spark_at], 0, "frame {centre}");
+        }
+        if centre == 2 {
+            assert_eq!(t.firefly_mask[lone_at], 255, "frame {centre}");
+        }
+        let (alone, t) = (alone.image, t.image);
         for spot in [(20, 20), (10, 10)] {
             let v = alone.color[0][spot.1 * w + spot.0];
             assert!(v < 0.3, "frame {centre} alone kept {v} at {spot:?}");

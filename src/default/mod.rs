@@ -418,7 +418,11 @@ pub(crate) fn finish_temporal(
         motion: None,
     };
     let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true)?;
+    // the firefly mask shows what was taken out: not the sparks that were put back
     acc.firefly_mask = centre.firefly_mask.clone();
+    for &k in &recurring[0] {
+        acc.firefly_mask[centre.sparks[k].0] = 0;
+    }
     let along_vectors = moved.iter().filter(|m| m.along).count();
     let converted: Vec<InCentreUnits> = moved.into_iter().map(|m| m.planes).collect();
     // the moved neighbours' own samples, beside the accumulation's, only without render
