@@ -309,7 +309,8 @@ fn firefly_members(
 /// firefly's 3×3 core that is above the per-channel median of the blob's 16-pixel ring
 /// moves towards it, both by their membership in "firefly" (where both apply, the lower
 /// value wins). Returns the firefly mask (255 where a pixel moved with a membership of at
-/// least 0.5) and, for each pixel of the mask, its linear values before the move.
+/// least 0.5) and, for each pixel of the mask in the order of their indices, its linear
+/// values before the move.
 pub(crate) fn replace_fireflies(
     lin: &mut [Padded],
     z: &mut [Vec<f32>],
@@ -412,7 +413,9 @@ pub(crate) fn replace_fireflies(
             e += 1;
         }
         let (x, y) = (i % width, i / width);
-        let before: Vec<f32> = lin.iter().map(|p| p.data[p.at(x, y)]).collect();
+        // the values before, kept only for what the mask will hold
+        let before: Option<Vec<f32>> =
+            (m >= 0.5).then(|| lin.iter().map(|p| p.data[p.at(x, y)]).collect());
         let mut moved = false;
         for (c, v) in vals.into_iter().enumerate() {
             let idx = lin[c].at(x, y);
@@ -420,7 +423,7 @@ pub(crate) fn replace_fireflies(
             lin[c].data[idx] = v;
             z[c][i] = v.sqrt();
         }
-        if moved && m >= 0.5 {
+        if let (true, Some(before)) = (moved, before) {
             mask[i] = 255;
             sparks.push((i, before));
         }

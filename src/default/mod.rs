@@ -310,7 +310,8 @@ fn moved_neighbours<'a>(centre: &'a Prepared, others: &'a [Neighbour<'a>]) -> Ve
                 .collect();
             let r = o.frame.space.scale() / centre.space.scale();
             let scale = working::to_power(r, centre.space.kappa());
-            let sparks = temporal::moved_sparks(&o.frame.sparks, &field, w, h, scale);
+            let sparks =
+                temporal::moved_sparks(&o.frame.sparks, &o.frame.firefly_mask, &field, w, h, scale);
             MovedNeighbour {
                 planes: moved,
                 passes,

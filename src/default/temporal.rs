@@ -289,11 +289,13 @@ fn source(x: usize, y: usize, d: (i32, i32), w: usize, h: usize) -> (usize, usiz
     (xs, ys)
 }
 
-/// A neighbour's sparks (the pixels its firefly stage moved, with their values before,
-/// [`super::firefly::Spark`]) moved by `field` like its planes and × `scale`: every pixel
-/// of the `w × h` centre whose source is a spark, with that spark's values.
+/// A neighbour's sparks (the pixels its firefly stage moved, in the order of their
+/// indices, with their values before, [`super::firefly::Spark`]; `mask` is 255 at each of
+/// them) moved by `field` like its planes and × `scale`: every pixel of the `w × h` centre
+/// whose source is a spark, with that spark's values.
 pub(crate) fn moved_sparks(
     sparks: &[Spark],
+    mask: &[u8],
     field: &[(i32, i32)],
     w: usize,
     h: usize,
@@ -302,16 +304,14 @@ pub(crate) fn moved_sparks(
     if sparks.is_empty() {
         return Vec::new();
     }
-    let mut at = vec![u32::MAX; w * h];
-    for (k, (i, _)) in sparks.iter().enumerate() {
-        at[*i] = k as u32;
-    }
     let mut out = Vec::new();
     for (p, d) in field.iter().enumerate() {
         let (xs, ys) = source(p % w, p / w, *d, w, h);
-        let k = at[ys * w + xs];
-        if k != u32::MAX {
-            out.push((p, sparks[k as usize].1.iter().map(|v| v * scale).collect()));
+        let src = ys * w + xs;
+        if mask[src] != 0 {
+            if let Ok(k) = sparks.binary_search_by_key(&src, |s| s.0) {
+                out.push((p, sparks[k].1.iter().map(|v| v * scale).collect()));
+            }
         }
     }
     out
@@ -543,10 +543,15 @@ mod tests {
         assert_eq!(got, vec![vec![0, 1], vec![0], vec![0, 2], vec![0]]);
         // a 4×4 neighbour moved one pixel: each centre pixel takes (x + 1, y)
         let field = vec![(1, 0); 16];
-        let moved = moved_sparks(&[(6, v(2.0))], &field, 4, 4, 0.5);
+        let mask = |at: usize| {
+            let mut m = vec![0u8; 16];
+            m[at] = 255;
+            m
+        };
+        let moved = moved_sparks(&[(6, v(2.0))], &mask(6), &field, 4, 4, 0.5);
         assert_eq!(moved, vec![(5, v(1.0))]);
         // at the right edge the source is clamped, as the planes' are
-        let moved = moved_sparks(&[(7, v(2.0))], &field, 4, 4, 1.0);
+        let moved = moved_sparks(&[(7, v(2.0))], &mask(7), &field, 4, 4, 1.0);
         assert_eq!(moved, vec![(6, v(2.0)), (7, v(2.0))]);
     }
 
