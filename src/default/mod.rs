@@ -392,7 +392,11 @@ pub(crate) fn finish_temporal(
             dt: m.planes.dt,
         })
         .collect();
-    let (linear, mut passes) = temporal::accumulated(
+    let temporal::Accumulation {
+        values: linear,
+        mut passes,
+        mismatch,
+    } = temporal::accumulated(
         centre,
         &centre_values,
         &own,
@@ -429,12 +433,19 @@ pub(crate) fn finish_temporal(
     // the moved neighbours' own samples, beside the accumulation's, only without render
     // passes: with them, the accumulation alone is about 2 dB better on both Blender shots
     // at --temporal 3, where without passes the samples gain 0.2-0.4 dB
-    let blocks = if acc.features.planes.is_empty() {
-        &converted[..]
+    let (blocks, penalties) = if acc.features.planes.is_empty() {
+        // each block's samples also carry how badly its frame matched the accumulation
+        // around the pixel: a change the second pass's own weights miss (step 4)
+        let penalties: Vec<Vec<f32>> = mismatch
+            .iter()
+            .map(|m| temporal::block_penalty(m, w, h))
+            .collect();
+        (&converted[..], penalties)
     } else {
-        &[]
+        (&[][..], Vec::new())
     };
-    let mut out = second_pass(input, &acc, blocks, p)?;
+    drop(mismatch);
+    let mut out = second_pass(input, &acc, blocks, &penalties, p)?;
     out.summary.neighbour_frames = converted.len();
     out.summary.motion_vectors = along_vectors;
     Ok(out)
@@ -477,26 +488,30 @@ impl InCentreUnits<'_> {
 /// The second pass (3.5) of `centre`, a frame prepared from `input`, alone; the result
 /// back to the input's values.
 pub(crate) fn finish(input: &Image, centre: &Prepared, p: &Params) -> Result<Denoised> {
-    second_pass(input, centre, &[], p)
+    second_pass(input, centre, &[], &[], p)
 }
 
 /// The second pass of `centre`, taking samples also from `converted`, neighbouring frames
-/// already in the centre's units (section 5).
+/// already in the centre's units (section 5), each with its [`temporal::block_penalty`]
+/// in `penalties` (one per neighbour, or none).
 fn second_pass(
     input: &Image,
     centre: &Prepared,
     converted: &[InCentreUnits],
+    penalties: &[Vec<f32>],
     p: &Params,
 ) -> Result<Denoised> {
     let (w, h) = (centre.width, centre.height);
     let nc = centre.values.len();
     let other_inputs: Vec<pass::OtherInput> = converted
         .iter()
-        .map(|o| pass::OtherInput {
+        .enumerate()
+        .map(|(k, o)| pass::OtherInput {
             values: &o.values,
             guide: &o.guide,
             features: &o.features,
             dt: o.dt,
+            penalty: penalties.get(k).map(|m| &m[..]),
         })
         .collect();
     // 3.5, pass 2: the growing window, with the albedo regression (4.3) if there is an

@@ -15,7 +15,7 @@
 
 use super::firefly::Spark;
 use super::pass::exp_neg;
-use super::planes::Padded;
+use super::planes::{box_mean_into, Edges, Padded};
 use rayon::prelude::*;
 
 /// Row y of every plane of `planes` (of one size), for each y.
@@ -419,7 +419,7 @@ pub(crate) fn accumulated(
     passes: &[&[f32]],
     others: &[Moved],
     kappa: f64,
-) -> (Vec<Padded>, Vec<Vec<f32>>) {
+) -> Accumulation {
     let guide = &centre.guide;
     let features = &centre.features.planes;
     let (w, h, pad, stride) = (
@@ -453,6 +453,14 @@ pub(crate) fn accumulated(
         d / 9.0
     };
     let mut out: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
+    let mut mismatch: Vec<Vec<f32>> = vec![vec![0f32; w * h]; others.len()];
+    let mut mismatch_rows: Vec<Vec<&mut [f32]>> =
+        (0..h).map(|_| Vec::with_capacity(others.len())).collect();
+    for plane in mismatch.iter_mut() {
+        for (y, r) in plane.chunks_exact_mut(w).enumerate() {
+            mismatch_rows[y].push(r);
+        }
+    }
     let mut carried: Vec<Vec<f32>> = vec![vec![0f32; w * h]; np];
     let mut carried_rows: Vec<Vec<&mut [f32]>> = (0..h).map(|_| Vec::with_capacity(np)).collect();
     for plane in carried.iter_mut() {
@@ -463,8 +471,9 @@ pub(crate) fn accumulated(
     rows_across(&mut out)
         .into_par_iter()
         .zip(carried_rows)
+        .zip(mismatch_rows)
         .enumerate()
-        .for_each(|(y, (mut row, mut pass_row))| {
+        .for_each(|(y, ((mut row, mut pass_row), mut mismatch_row))| {
             let base = (y + pad) * stride + pad;
             let (mut sum, mut pass_sum) = (vec![0f32; nc], vec![0f32; np]);
             for x in 0..w {
@@ -478,8 +487,10 @@ pub(crate) fn accumulated(
                     *v = passes[k][j];
                 }
                 let (mut total, mut pass_total) = (1f32, 1f32);
-                for o in others {
-                    let wt = exp_neg(distance(o.guide, guide, corner) * inv_sigma[j] * o.dt as f32);
+                for (o, m) in others.iter().zip(mismatch_row.iter_mut()) {
+                    let e = distance(o.guide, guide, corner) * inv_sigma[j] * o.dt as f32;
+                    m[x] = e;
+                    let wt = exp_neg(e);
                     total += wt;
                     for (c, v) in sum.iter_mut().enumerate() {
                         *v += wt * lin(o.values[c].data[i]);
@@ -500,7 +511,67 @@ pub(crate) fn accumulated(
                 }
             }
         });
-    (out, carried)
+    Accumulation {
+        values: out,
+        passes: carried,
+        mismatch,
+    }
+}
+
+/// What [`accumulated`] makes of a frame and its neighbours.
+pub(crate) struct Accumulation {
+    /// The accumulated linear values, padded like the centre's.
+    pub(crate) values: Vec<Padded>,
+    /// The accumulated render passes, unpadded, in the order given.
+    pub(crate) passes: Vec<Vec<f32>>,
+    /// Per neighbour, unpadded: the exponent of its weight at each pixel,
+    /// dt · D · inv_sigma (0 where it matched exactly).
+    pub(crate) mismatch: Vec<Vec<f32>>,
+}
+
+/// How far (in pixels, a (2r+1)² box) a neighbour's accumulation mismatch is averaged
+/// before [`block_penalty`] reads it: a single pixel's is mostly the residual's noise, a
+/// region's tells what changed (light that moved with its source).
+const MISMATCH_RADIUS: usize = 2;
+/// A neighbour's averaged mismatch counts only above this many times its median over the
+/// frame, which is about what the residual's noise alone gives; so that on a still shot,
+/// where nothing changed, the penalty is almost nowhere.
+const MISMATCH_OVER_MEDIAN: f32 = 2.0;
+/// The penalty is this times the averaged mismatch's excess over that level.
+const MISMATCH_GAIN: f32 = 4.0;
+
+/// The penalty, per pixel (`width` × `height`, unpadded), added to the exponent of the
+/// weight of every sample the second pass takes from a neighbour's own 3×3 block (step 4)
+/// for that pixel, from the neighbour's accumulation `mismatch`: its box mean over
+/// [`MISMATCH_RADIUS`], less [`MISMATCH_OVER_MEDIAN`] times that mean's median over the
+/// frame, times [`MISMATCH_GAIN`], and never below 0. Where the accumulation found a
+/// region of the neighbour changed, its samples are then not taken back through the
+/// second pass's own weights, which compare single pixels against a guide merged from the
+/// frames and miss a change of a few percent (the light a moving lamp throws on a wall).
+pub(crate) fn block_penalty(mismatch: &[f32], width: usize, height: usize) -> Vec<f32> {
+    let mut mean = vec![0f32; width * height];
+    if mean.is_empty() {
+        return mean;
+    }
+    let mut tmp = vec![0f32; width * height];
+    box_mean_into(
+        mismatch,
+        width,
+        height,
+        MISMATCH_RADIUS,
+        Edges::Cut,
+        &mut tmp,
+        mean.chunks_exact_mut(width).collect(),
+        |v| v,
+    );
+    // the median: tmp is free again
+    tmp.copy_from_slice(&mean);
+    let at = tmp.len() / 2;
+    let median = *tmp.select_nth_unstable_by(at, f32::total_cmp).1;
+    let level = MISMATCH_OVER_MEDIAN * median;
+    mean.par_iter_mut()
+        .for_each(|m| *m = MISMATCH_GAIN * (*m - level).max(0.0));
+    mean
 }
 
 #[cfg(test)]
@@ -771,7 +842,17 @@ mod tests {
             }
         }
         let others = [moved(&a, &ap, 1), moved(&b, &bp, 2)];
-        let (got, got_passes) = accumulated(&c, &c.values, &refs(&cp), &others, 1.0);
+        let Accumulation {
+            values: got,
+            passes: got_passes,
+            mismatch,
+        } = accumulated(&c, &c.values, &refs(&cp), &others, 1.0);
+        // per neighbour, the exponent of its weight: its (3x3 patch) distance, dt times
+        assert_eq!(mismatch.len(), 2);
+        assert!(mismatch
+            .iter()
+            .flatten()
+            .all(|&e| e.is_finite() && e >= 0.0));
         let (want, want_passes) = accumulated_slow(&c, &refs(&cp), &others);
         for ch in 0..3 {
             for (i, (g, v)) in got[ch].rows().concat().iter().zip(&want[ch]).enumerate() {
@@ -802,19 +883,21 @@ mod tests {
             w * h
         );
         // the same frame twice is itself; a frame unlike it adds nothing
-        let (same, same_passes) = accumulated(&c, &c.values, &refs(&cp), &[moved(&c, &cp, 1)], 1.0);
-        assert_eq!(same[0].data, c.values[0].data);
-        assert_eq!(same_passes, cp);
+        let same = accumulated(&c, &c.values, &refs(&cp), &[moved(&c, &cp, 1)], 1.0);
+        assert_eq!(same.values[0].data, c.values[0].data);
+        assert_eq!(same.passes, cp);
+        assert!(same.mismatch[0].iter().all(|&e| e == 0.0));
         let far: Vec<Padded> = c.guide.iter().map(|g| g.scaled(1e6)).collect();
         let unlike = Moved {
             guide: &far,
             ..moved(&a, &ap, 1)
         };
-        let (values, passes) = accumulated(&c, &c.values, &refs(&cp), &[unlike], 1.0);
-        assert_eq!(values[1].data, c.values[1].data);
-        assert_eq!(passes, cp);
+        let unlike = accumulated(&c, &c.values, &refs(&cp), &[unlike], 1.0);
+        assert_eq!(unlike.values[1].data, c.values[1].data);
+        assert_eq!(unlike.passes, cp);
+        assert!(unlike.mismatch[0].iter().all(|&e| e > 40.0));
         // without passes, only the values
-        let (_, none) = accumulated(
+        let none = accumulated(
             &c,
             &c.values,
             &[],
@@ -824,6 +907,72 @@ mod tests {
             }],
             1.0,
         );
-        assert!(none.is_empty());
+        assert!(none.passes.is_empty());
+    }
+
+    /// [`block_penalty`] pixel by pixel in f64: the box mean cut to the image, the median
+    /// of a sorted copy.
+    fn slow_penalty(m: &[f32], w: usize, h: usize) -> Vec<f64> {
+        let r = MISMATCH_RADIUS as isize;
+        let mean: Vec<f64> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as isize, (i / w) as isize);
+                let (mut sum, mut n) = (0f64, 0f64);
+                for yy in (y - r).max(0)..=(y + r).min(h as isize - 1) {
+                    for xx in (x - r).max(0)..=(x + r).min(w as isize - 1) {
+                        sum += f64::from(m[yy as usize * w + xx as usize]);
+                        n += 1.0;
+                    }
+                }
+                sum / n
+            })
+            .collect();
+        let mut sorted = mean.clone();
+        sorted.sort_by(f64::total_cmp);
+        let level = f64::from(MISMATCH_OVER_MEDIAN) * sorted[sorted.len() / 2];
+        mean.iter()
+            .map(|v| f64::from(MISMATCH_GAIN) * (v - level).max(0.0))
+            .collect()
+    }
+
+    #[test]
+    fn a_block_penalty_falls_on_a_changed_region_and_nowhere_on_noise() {
+        let (w, h) = (37, 23);
+        // residual noise everywhere (0 to 0.5), and a region 8 pixels square that changed
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let noise: Vec<f32> = (0..w * h)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 40) as f32 / (1u64 << 24) as f32
+            })
+            .collect();
+        let mut m: Vec<f32> = noise.iter().map(|v| 0.5 * v).collect();
+        for y in 5..13 {
+            for x in 20..28 {
+                m[y * w + x] += 3.0;
+            }
+        }
+        let got = block_penalty(&m, w, h);
+        let want = slow_penalty(&m, w, h);
+        for (i, (g, e)) in got.iter().zip(&want).enumerate() {
+            assert!(
+                (f64::from(*g) - e).abs() < 1e-4,
+                "pixel {i}: {g} against {e}"
+            );
+        }
+        // inside the region the penalty is large, far from it 0
+        assert!(got[9 * w + 24] > 8.0, "{}", got[9 * w + 24]);
+        let far = (0..w * h).filter(|i| {
+            let (x, y) = (i % w, i / w);
+            !(2..16).contains(&y) || !(17..31).contains(&x)
+        });
+        for i in far {
+            assert!(got[i] == 0.0, "pixel ({}, {}): {}", i % w, i / w, got[i]);
+        }
+        // a still shot: noise alone, nowhere more than twice its median after the mean
+        assert!(block_penalty(&noise, w, h).iter().all(|&v| v == 0.0));
+        assert!(block_penalty(&[], 0, 0).is_empty());
     }
 }

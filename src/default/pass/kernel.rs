@@ -113,7 +113,7 @@ impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
     /// Adds the offsets of one ring: `BORDER` drops neighbours outside the image, `GROW`
     /// the centres that have stopped growing; `SQUARES` sums the squared weights (needed
     /// only while a later ring may still be refused); `REGRESS` the albedo regression's
-    /// sums.
+    /// sums. `extra`, per centre, is added to every weight's exponent.
     // Lane loops index several arrays in step: that is the shape the compiler vectorises.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
@@ -121,6 +121,7 @@ impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
         &self,
         src: &Sources<N, M>,
         ring: &[Offset],
+        extra: Option<&[f32; L]>,
         s: &mut Sums<N, L>,
     ) {
         let p = self.planes;
@@ -153,6 +154,9 @@ impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
                         e += (fn_[c][k] - self.f[c][k]).abs();
                     }
                     t += e;
+                }
+                if let Some(extra) = extra {
+                    t += extra[k];
                 }
                 let mut w = o.alpha * exp_neg(t);
                 if BORDER {
@@ -197,6 +201,9 @@ pub(crate) struct Sources<'a, const N: usize, const M: usize> {
 pub(crate) struct OtherFrame<'a, const N: usize, const M: usize> {
     pub(crate) sources: Sources<'a, N, M>,
     pub(crate) offsets: Vec<Offset>,
+    /// Per centre pixel (unpadded), added to the exponent of the weight of every sample
+    /// taken from this frame for that centre (section 5, step 4).
+    pub(crate) penalty: Option<&'a [f32]>,
 }
 
 /// The planes and settings one pass reads.
@@ -313,11 +320,11 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
         let others_at = p.r0.max(1).min(p.rings.len());
         let squares_after_others = p.rings.len() > others_at;
         macro_rules! go {
-            ($src:expr, $ring:expr, $b:literal, $g:literal, $s:literal) => {
+            ($src:expr, $ring:expr, $extra:expr, $b:literal, $g:literal, $s:literal) => {
                 if regress {
-                    centre.ring::<$b, $g, $s, true>($src, $ring, &mut s)
+                    centre.ring::<$b, $g, $s, true>($src, $ring, $extra, &mut s)
                 } else {
-                    centre.ring::<$b, $g, $s, false>($src, $ring, &mut s)
+                    centre.ring::<$b, $g, $s, false>($src, $ring, $extra, &mut s)
                 }
             };
         }
@@ -325,11 +332,13 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             () => {
                 for other in &p.others {
                     let o = &other.offsets[..];
+                    let extra: Option<[f32; L]> = other.penalty.map(|e| load_part(e, i, n));
+                    let e = extra.as_ref();
                     match (inside, squares_after_others) {
-                        (true, false) => go!(&other.sources, o, false, false, false),
-                        (true, true) => go!(&other.sources, o, false, false, true),
-                        (false, false) => go!(&other.sources, o, true, false, false),
-                        (false, true) => go!(&other.sources, o, true, false, true),
+                        (true, false) => go!(&other.sources, o, e, false, false, false),
+                        (true, true) => go!(&other.sources, o, e, false, false, true),
+                        (false, false) => go!(&other.sources, o, e, true, false, false),
+                        (false, true) => go!(&other.sources, o, e, true, false, true),
                     }
                 }
             };
@@ -354,14 +363,14 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             // squared weights count only if the effective count is checked after this ring
             let squares = ri + 1 < p.rings.len() && p.rings.len() > p.r0;
             match (inside, masked, squares) {
-                (true, false, false) => go!(&own, ring, false, false, false),
-                (true, false, true) => go!(&own, ring, false, false, true),
-                (true, true, false) => go!(&own, ring, false, true, false),
-                (true, true, true) => go!(&own, ring, false, true, true),
-                (false, false, false) => go!(&own, ring, true, false, false),
-                (false, false, true) => go!(&own, ring, true, false, true),
-                (false, true, false) => go!(&own, ring, true, true, false),
-                (false, true, true) => go!(&own, ring, true, true, true),
+                (true, false, false) => go!(&own, ring, None, false, false, false),
+                (true, false, true) => go!(&own, ring, None, false, false, true),
+                (true, true, false) => go!(&own, ring, None, false, true, false),
+                (true, true, true) => go!(&own, ring, None, false, true, true),
+                (false, false, false) => go!(&own, ring, None, true, false, false),
+                (false, false, true) => go!(&own, ring, None, true, false, true),
+                (false, true, false) => go!(&own, ring, None, true, true, false),
+                (false, true, true) => go!(&own, ring, None, true, true, true),
             }
             if regress && ri == 0 {
                 for c in 0..N {

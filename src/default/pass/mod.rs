@@ -48,6 +48,9 @@ pub(crate) struct OtherInput<'a> {
     pub(crate) features: &'a [Padded],
     /// How many frames away from the centre's it is.
     pub(crate) dt: usize,
+    /// Per pixel (unpadded), added to the exponent of the weight of every sample taken
+    /// from this frame for that pixel.
+    pub(crate) penalty: Option<&'a [f32]>,
 }
 
 /// One filtering pass (the paper's steps 4–5 made fuzzy): every pixel becomes the weighted
@@ -139,6 +142,7 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
                     values: std::array::from_fn(|c| o.values[c].data.as_slice()),
                 },
                 offsets: frame_offsets(o.dt, p.beta, stride, radius),
+                penalty: o.penalty,
             }
         })
         .collect();

@@ -78,7 +78,8 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
                                 .map(|(f, of)| f64::from((of[j] - f[i]).abs()))
                                 .sum();
                             let d = ((dy * dy + dx * dx) as f64 + (o.dt * o.dt) as f64).sqrt();
-                            let wn = p.beta.powf(-d) * (-dist * s - fdist).exp();
+                            let penalty = o.penalty.as_ref().map_or(0.0, |e| f64::from(e[i]));
+                            let wn = p.beta.powf(-d) * (-dist * s - fdist - penalty).exp();
                             *w += wn;
                             *w2 += wn * wn;
                             for c in 0..nc {
@@ -176,6 +177,8 @@ struct OtherCase {
     guide: Vec<Vec<f32>>,
     features: Vec<Vec<f32>>,
     dt: usize,
+    /// Added to the exponent of its samples' weights, per centre pixel.
+    penalty: Option<Vec<f32>>,
 }
 
 /// Runs a pass on `isa`, returning the planes (unfinished) and the noisy mask.
@@ -206,6 +209,7 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
             guide,
             features,
             dt: o.dt,
+            penalty: o.penalty.as_deref(),
         })
         .collect();
     let input = PassInput {
@@ -273,6 +277,13 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                     guide: planes(width, height, 3, seed + 500 + k as u64),
                     features: planes(width, height, m, seed + 600 + k as u64),
                     dt: k,
+                    // the second frame's samples with a penalty (0 to 3) per centre
+                    penalty: (k == 2).then(|| {
+                        planes(width, height, 1, seed + 700)[0]
+                            .iter()
+                            .map(|v| 3.0 * v.min(1.0))
+                            .collect()
+                    }),
                 })
                 .collect();
             let case = Case {
