@@ -8,6 +8,8 @@
 //! - [`accumulated`]: the frame's working values (and render passes) averaged with its
 //!   moved neighbours' where their first-pass results (and passes) match over a 3×3 patch,
 //!   so that what moved, or was misplaced, adds nothing.
+//! - [`block_penalty`]: where a neighbour's mismatch in the accumulation stands out over a
+//!   region, its samples weigh less in the second pass too.
 //! - [`merged_guide`]: the second pass's guide, the first-pass results merged alike. Each
 //!   frame's first pass leaves its own residual; a guide from one frame alone makes
 //!   samples from other frames look less alike than they are, and its residual passes into
@@ -412,7 +414,8 @@ const PASS_MATCH: f32 = 8.0;
 /// misplaced or moving neighbour from the residual better; dt: the farther, the likelier a
 /// match is chance); the centre weighs 1. A neighbour's pass samples weigh that times
 /// exp(−[`PASS_MATCH`] · F), F the same patch distance of the feature planes. The values'
-/// padding stays zero.
+/// padding stays zero. Each neighbour's exponent dt · D · inv_sigma is kept too, for
+/// [`block_penalty`].
 pub(crate) fn accumulated(
     centre: &super::Prepared,
     centre_values: &[Padded],
