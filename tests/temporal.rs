@@ -114,7 +114,7 @@ fn a_still_shot_flickers_less_and_scores_higher() {
     // --temporal 2 34.88 dB, every frame +0.59 dB or more, flicker 1.73 (0.50x);
     // --temporal 4 35.13 dB, every frame +1.02 dB or more, flicker 1.27. Against the
     // first, 2048-spp reference (its own error 37.5 dB) the same outputs scored 32.32,
-    // 33.06 and 33.22 dB, and the gains looked 0.3 dB smaller
+    // 33.06 and 33.22 dB, and each frame's gain looked 0.2-0.6 dB smaller
     assert!(f2 < 0.55 * fs, "flicker {f2:.2} against {fs:.2} alone");
     assert!(f4 <= 0.5 * OIDN_STATIC_FLICKER, "flicker {f4:.2}");
     for (f, ((a, b2), b4)) in FRAMES.zip(ps.iter().zip(&p2).zip(&p4)) {
