@@ -32,6 +32,23 @@ fn rows_across(planes: &mut [Padded]) -> Vec<Vec<&mut [f32]>> {
     rows
 }
 
+/// Row y of every plane of `planes` (unpadded, `width` × `height`), for each y.
+fn unpadded_rows_across(
+    planes: &mut [Vec<f32>],
+    width: usize,
+    height: usize,
+) -> Vec<Vec<&mut [f32]>> {
+    let mut rows: Vec<Vec<&mut [f32]>> = (0..height)
+        .map(|_| Vec::with_capacity(planes.len()))
+        .collect();
+    for plane in planes.iter_mut() {
+        for (y, r) in plane.chunks_exact_mut(width).enumerate() {
+            rows[y].push(r);
+        }
+    }
+    rows
+}
+
 /// The centre's first-pass result `centre` merged with its neighbours' (`others`, each as
 /// many planes as `centre`, padded alike) pixel by pixel: each neighbour weighs
 /// exp(−Σ_c |g_o − g| · inv_sigma), the centre 1. The padding stays zero.
@@ -457,20 +474,9 @@ pub(crate) fn accumulated(
     };
     let mut out: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
     let mut mismatch: Vec<Vec<f32>> = vec![vec![0f32; w * h]; others.len()];
-    let mut mismatch_rows: Vec<Vec<&mut [f32]>> =
-        (0..h).map(|_| Vec::with_capacity(others.len())).collect();
-    for plane in mismatch.iter_mut() {
-        for (y, r) in plane.chunks_exact_mut(w).enumerate() {
-            mismatch_rows[y].push(r);
-        }
-    }
+    let mismatch_rows = unpadded_rows_across(&mut mismatch, w, h);
     let mut carried: Vec<Vec<f32>> = vec![vec![0f32; w * h]; np];
-    let mut carried_rows: Vec<Vec<&mut [f32]>> = (0..h).map(|_| Vec::with_capacity(np)).collect();
-    for plane in carried.iter_mut() {
-        for (y, r) in plane.chunks_exact_mut(w).enumerate() {
-            carried_rows[y].push(r);
-        }
-    }
+    let carried_rows = unpadded_rows_across(&mut carried, w, h);
     rows_across(&mut out)
         .into_par_iter()
         .zip(carried_rows)
@@ -731,6 +737,9 @@ mod tests {
         ty * w.div_ceil(TILE) + tx
     }
 
+    /// The slow twin's values and passes (unpadded), and each neighbour's exponent.
+    type SlowAccumulation = (Vec<Vec<f32>>, Vec<Vec<f32>>, Vec<Vec<f64>>);
+
     /// The accumulation read literally: per pixel, per neighbour, the 3×3 patch distance,
     /// exp of it, and the weighted mean.
     /// [`accumulated`] as its documentation says it, in f64, unpadded.
@@ -738,7 +747,7 @@ mod tests {
         centre: &super::super::Prepared,
         passes: &[&[f32]],
         others: &[Moved],
-    ) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
+    ) -> SlowAccumulation {
         let g = &centre.guide;
         let (w, h, pad, stride) = (g[0].width, g[0].height, g[0].pad, g[0].stride);
         let at = |p: &Padded, x: isize, y: isize| {
@@ -758,15 +767,17 @@ mod tests {
         let (nc, np) = (g.len(), passes.len());
         let mut out = vec![vec![0f32; w * h]; nc];
         let mut carried = vec![vec![0f32; w * h]; np];
+        let mut exponents = vec![vec![0f64; w * h]; others.len()];
         for y in 0..h as isize {
             for x in 0..w as isize {
                 let j = y as usize * w + x as usize;
                 let mut sum: Vec<f64> = (0..nc).map(|c| at(&centre.values[c], x, y)).collect();
                 let mut psum: Vec<f64> = passes.iter().map(|p| p[j] as f64).collect();
                 let (mut total, mut ptotal) = (1f64, 1f64);
-                for o in others {
+                for (o, e) in others.iter().zip(exponents.iter_mut()) {
                     let s = centre.inv_sigma[j] as f64;
-                    let wt = (-patch(o.guide, g, x, y) * s * o.dt as f64).exp();
+                    e[j] = patch(o.guide, g, x, y) * s * o.dt as f64;
+                    let wt = (-e[j]).exp();
                     total += wt;
                     for (c, v) in sum.iter_mut().enumerate() {
                         *v += wt * at(&o.values[c], x, y);
@@ -786,7 +797,7 @@ mod tests {
                 }
             }
         }
-        (out, carried)
+        (out, carried, exponents)
     }
 
     #[test]
@@ -850,13 +861,17 @@ mod tests {
             passes: got_passes,
             mismatch,
         } = accumulated(&c, &c.values, &refs(&cp), &others, 1.0);
+        let (want, want_passes, want_mismatch) = accumulated_slow(&c, &refs(&cp), &others);
         // per neighbour, the exponent of its weight: its (3x3 patch) distance, dt times
         assert_eq!(mismatch.len(), 2);
-        assert!(mismatch
-            .iter()
-            .flatten()
-            .all(|&e| e.is_finite() && e >= 0.0));
-        let (want, want_passes) = accumulated_slow(&c, &refs(&cp), &others);
+        for (k, (g, v)) in mismatch.iter().zip(&want_mismatch).enumerate() {
+            for (i, (g, v)) in g.iter().zip(v).enumerate() {
+                assert!(
+                    (f64::from(*g) - v).abs() <= 1e-4 * v.abs().max(1.0),
+                    "neighbour {k} sample {i}: mismatch {g} against {v}"
+                );
+            }
+        }
         for ch in 0..3 {
             for (i, (g, v)) in got[ch].rows().concat().iter().zip(&want[ch]).enumerate() {
                 assert!(
