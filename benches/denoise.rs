@@ -108,7 +108,8 @@ fn tiled_planes(src: &[Vec<f32>], sw: usize, sh: usize, w: usize, h: usize) -> V
 }
 
 /// The default preset on a 1920x1080 frame tiled from the checker fixture with passes,
-/// with and without them (the same frame), to see what the feature terms cost.
+/// with and without them (the same frame), to see what the feature terms cost; and the
+/// wide pass alone on that frame, the largest single cost of the passes.
 fn guided(c: &mut Criterion) {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("fixtures/checker_aov/checker_aov_0016spp.exr");
@@ -131,10 +132,26 @@ fn guided(c: &mut Criterion) {
             .map(|n| tiled_planes(n, sw, sh, w, h)),
         motion: None,
     };
+    // the wide pass alone (docs/algorithm.md 4.4), on the frame's colour, guarded by the
+    // passes with factors of the size the default preset gives them
+    let guard_planes: Vec<(&[f32], f32)> = guides
+        .albedo
+        .iter()
+        .flatten()
+        .map(|p| (&p[..], 40.0))
+        .chain(guides.normal.iter().flatten().map(|p| (&p[..], 10.0)))
+        .collect();
     let mut g = c.benchmark_group("guided");
     g.sample_size(10);
     g.throughput(Throughput::Elements((w * h) as u64));
     for (n, pool) in pools() {
+        g.bench_function(BenchmarkId::new("wide-pass-1920x1080", n), |b| {
+            b.iter_batched_ref(
+                || img.color.clone(),
+                |values| pool.install(|| awam::bench::wide_pass(values, w, h, &guard_planes)),
+                criterion::BatchSize::LargeInput,
+            )
+        });
         g.bench_function(BenchmarkId::new("default-1920x1080-no-passes", n), |b| {
             b.iter(|| pool.install(|| awam::denoise(&img, &Params::DEFAULT).unwrap()))
         });

@@ -42,6 +42,24 @@ use working::Working;
 
 pub(crate) use temporal::along_vectors;
 
+/// The wide pass (4.4) over `values` (unpadded planes `width` wide), in place, guarded by
+/// each unpadded plane of `guards` with its factor: for the benches.
+pub fn wide_pass(values: &mut [Vec<f32>], width: usize, height: usize, guards: &[(&[f32], f32)]) {
+    let padded: Vec<planes::Padded> = guards
+        .iter()
+        .map(|(g, _)| planes::Padded::map(g, width, height, 0, |v| v))
+        .collect();
+    let guards: Vec<wide::Guard> = padded
+        .iter()
+        .zip(guards)
+        .map(|(plane, &(_, inv_tolerance))| wide::Guard {
+            plane,
+            inv_tolerance,
+        })
+        .collect();
+    wide::wide_pass(values, width, height, &guards);
+}
+
 /// The first pass uses a fixed window of this side (or `--max-window`, if smaller); only
 /// the second grows. Against 5×5, 7×7 gains 0.02–0.12 dB in nine of the ten box-filtered
 /// fixture cells and 0.09–0.29 dB in every cell of a held-out scene.
