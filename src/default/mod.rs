@@ -43,7 +43,9 @@ use working::Working;
 pub(crate) use temporal::along_vectors;
 
 /// The wide pass (4.4) over `values` (unpadded planes `width` wide), in place, guarded by
-/// each unpadded plane of `guards` with its factor: for the benches.
+/// each unpadded plane of `guards` with its factor: for the benches. Each call also copies
+/// the guards into the padded planes the pass reads (in the preset they are the feature
+/// planes already made), one frame-sized copy a guard more than the preset's own call.
 pub fn wide_pass(values: &mut [Vec<f32>], width: usize, height: usize, guards: &[(&[f32], f32)]) {
     let padded: Vec<planes::Padded> = guards
         .iter()
