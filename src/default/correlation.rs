@@ -12,21 +12,22 @@ use rayon::prelude::*;
 const CORRELATION_STEPS: f32 = 128.0;
 
 /// The correlation at which the blob firefly test starts to count, and at which it counts
-/// fully: the box-filtered fixtures give up to 1.21, Mitsuba's default Gaussian pixel
-/// filter from 1.3.
-const BLOB_START: f32 = 1.2;
+/// fully: the box-filtered fixtures give up to 1.04, Cycles' Blackman-Harris filter up to
+/// 1.12, Mitsuba's default Gaussian pixel filter 1.22–1.28 (fully on for all of those).
+const BLOB_START: f32 = 1.15;
 /// See [`BLOB_START`].
-const BLOB_FULL: f32 = 1.3;
+const BLOB_FULL: f32 = 1.2;
 
 /// The noise energy is multiplied by `1 + GAIN_SLOPE · (correlation − GAIN_START)`, at
 /// most [`GAIN_MAX`], for the noise that a wide pixel filter correlates and the stride-one
 /// differences underrate. The three were chosen on Gaussian-filter re-renders of the
 /// cornell and glossy scenes at 2–32 spp (`fixtures/render.py --rfilter gaussian`; cornell
 /// at 4 and 16 spp is shipped as `fixtures/cornell_gaussian`), where with the blob test
-/// they turn a 1–4 dB loss to the tuned baselines into a small gain in every cell.
-const GAIN_START: f32 = 1.2;
+/// they turn a 1–4 dB loss to the tuned baselines into a gain in every cell. Steep: the
+/// Gaussian filter's noise wants the largest gain, and nothing below 1.15 has any.
+const GAIN_START: f32 = 1.15;
 /// See [`GAIN_START`].
-const GAIN_SLOPE: f32 = 10.0;
+const GAIN_SLOPE: f32 = 40.0;
 /// See [`GAIN_START`].
 const GAIN_MAX: f32 = 6.0;
 
@@ -41,60 +42,99 @@ pub(crate) fn noise_gain(rho: f32) -> f32 {
     (1.0 + GAIN_SLOPE * (rho - GAIN_START).max(0.0)).min(GAIN_MAX)
 }
 
-/// How much the noise is correlated between neighbouring pixels: over a grid of every
-/// fourth pixel, the smallest directional second-difference energy at a stride of two
-/// pixels against the same at a stride of one, as the ratio of their sums over the half of
-/// the samples with the lowest total (the flattest, where noise rather than texture makes
-/// the differences; a selection symmetric in the two, so white noise stays near 1); at
-/// least 1. The box-filtered fixtures give 1.0–1.21 (texture raises it a little);
-/// Mitsuba's default Gaussian pixel filter, which spreads each sample over about 3×3 pixels
-/// and damps the stride-one differences, 1.3–1.55.
+/// How much the noise is correlated between neighbouring pixels: at every pixel at least
+/// two from the border (on a large frame, at every [`sample_step`]-th pixel of every
+/// step-th row, at least [`SAMPLES`] of them), the second-difference energies at a stride
+/// of one and two pixels along the one direction (of four) where their sum is smallest,
+/// and the ratio of the stride-two sum to the stride-one sum over the half of the pixels
+/// with the lowest total (the flattest, where noise rather than texture makes the
+/// differences); at least 1. Both the direction and the half are chosen by the sum,
+/// symmetric in the two energies, so white noise stays near 1. The box-filtered fixtures
+/// give 1.0–1.04, Cycles' Blackman-Harris filter 1.03–1.12 (texture raising it with the
+/// sample count), Mitsuba's default Gaussian pixel filter, which spreads each sample over
+/// about 3×3 pixels and damps the stride-one differences, 1.22–1.28.
 pub(crate) fn noise_correlation(z: &[Vec<f32>], width: usize, height: usize) -> f32 {
-    const STEP: usize = 4;
-    if width < 5 || height < 5 {
+    const MARGIN: usize = 2;
+    if width < 2 * MARGIN + 1 || height < 2 * MARGIN + 1 {
         return 1.0;
     }
-    let energy = |x: usize, y: usize, s: usize| -> f32 {
-        let mut best = f32::INFINITY;
-        for (dy, dx) in [(0isize, 1isize), (1, 0), (1, 1), (1, -1)] {
-            let (dy, dx) = (dy * s as isize, dx * s as isize);
-            let (xa, ya) = ((x as isize - dx) as usize, (y as isize - dy) as usize);
-            let (xb, yb) = ((x as isize + dx) as usize, (y as isize + dy) as usize);
-            let mut e = 0f32;
-            for p in z {
-                let d = p[y * width + x] - 0.5 * (p[ya * width + xa] + p[yb * width + xb]);
-                e += d * d;
-            }
-            best = best.min(e);
-        }
-        best
-    };
-    let rows: Vec<usize> = (2..height - 2).step_by(STEP).collect();
-    let mut pairs: Vec<(f32, f32)> = rows
-        .par_iter()
-        .flat_map_iter(|&y| {
-            (2..width - 2)
-                .step_by(STEP)
-                .map(move |x| (energy(x, y, 1), energy(x, y, 2)))
+    let step = sample_step(width - 2 * MARGIN, height - 2 * MARGIN);
+    // (E1, E2) of every sampled pixel, in raster order
+    let pairs: Vec<(f32, f32)> = (MARGIN..height - MARGIN)
+        .step_by(step)
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            (MARGIN..width - MARGIN)
+                .step_by(step)
+                .map(move |x| directional_energies(z, width, x, y))
         })
         .collect();
     let keep = (pairs.len() / 2).max(1);
-    pairs.select_nth_unstable_by(keep - 1, |a, b| (a.0 + a.1).total_cmp(&(b.0 + b.1)));
-    let (one, two) = pairs[..keep].iter().fold((0f64, 0f64), |(a, b), p| {
+    let mut keys: Vec<f32> = pairs.par_iter().map(|p| p.0 + p.1).collect();
+    let (_, &mut edge, _) = keys.select_nth_unstable_by(keep - 1, f32::total_cmp);
+    // the pixels below the edge, then as many at it as make up the half, in raster order
+    let below = pairs
+        .iter()
+        .filter(|p| (p.0 + p.1).total_cmp(&edge).is_lt());
+    let at = pairs
+        .iter()
+        .filter(|p| (p.0 + p.1).total_cmp(&edge).is_eq());
+    let (one, two) = below.chain(at).take(keep).fold((0f64, 0f64), |(a, b), p| {
         (a + f64::from(p.0), b + f64::from(p.1))
     });
     if one.is_nan() || one <= 0.0 {
         return 1.0;
     }
     // Rounded to a step of 1/128, so that a few changed samples change nothing unless the
-    // ratio lies very near a rounding boundary. A changed sample touches the energies of at
-    // most a few grid points (and moves the flattest half's edge by as many): measured on
-    // the fixtures (about 50,000 pixels), one bright sample of any magnitude moved the
-    // unrounded ratio by 0 in every trial, five of them by up to 3.6e-3 (an effect that
-    // shrinks with the frame's area). The step is a compromise: the blob test and the noise
-    // gain are steep in the ratio (1/64 costs cornell_gaussian 16 spp PNG 0.28 dB).
+    // ratio lies very near a rounding boundary: a changed sample touches the energies of
+    // the 17 pixels within two of it along the four directions (and moves the flattest
+    // half's edge by as many), a small share of a frame's. The step is a compromise: the
+    // blob test and the noise gain are steep in the ratio.
     let ratio = ((two / one) as f32).clamp(1.0, 4.0);
     (ratio * CORRELATION_STEPS).round() / CORRELATION_STEPS
+}
+
+/// [`noise_correlation`] takes at least this many pixels (all of a smaller frame's).
+const SAMPLES: usize = 1 << 16;
+
+/// The step, in rows and columns, of a grid over `width × height` pixels with at least
+/// [`SAMPLES`] points (1: every pixel): fewer than 4 · SAMPLES, whatever the frame's size.
+fn sample_step(width: usize, height: usize) -> usize {
+    let mut step = 1;
+    while width.div_ceil(step + 1) * height.div_ceil(step + 1) >= SAMPLES {
+        step += 1;
+    }
+    step
+}
+
+/// At pixel (`x`, `y`) of the planes `z` (`width` wide, at least two pixels from every
+/// border): the second-difference energies, summed over the planes, at a stride of one and
+/// of two pixels, along the direction of (0, 1), (1, 0), (1, 1) and (1, −1) where their
+/// sum is smallest (the first such, in that order).
+fn directional_energies(z: &[Vec<f32>], width: usize, x: usize, y: usize) -> (f32, f32) {
+    let energy = |dy: isize, dx: isize, s: isize| -> f32 {
+        let (dy, dx) = (dy * s, dx * s);
+        let a = ((y as isize - dy) as usize) * width + (x as isize - dx) as usize;
+        let b = ((y as isize + dy) as usize) * width + (x as isize + dx) as usize;
+        let c = y * width + x;
+        let mut e = 0f32;
+        for p in z {
+            let d = p[c] - 0.5 * (p[a] + p[b]);
+            e += d * d;
+        }
+        e
+    };
+    let dirs = [(0isize, 1isize), (1, 0), (1, 1), (1, -1)];
+    let pair = |(dy, dx): (isize, isize)| (energy(dy, dx, 1), energy(dy, dx, 2));
+    let mut best = pair(dirs[0]);
+    for &d in &dirs[1..] {
+        let p = pair(d);
+        if p.0 + p.1 < best.0 + best.1 {
+            best = p;
+        }
+    }
+    best
 }
 
 #[cfg(test)]
@@ -134,8 +174,64 @@ mod tests {
             noise_correlation(&white, width, height),
             noise_correlation(&blurred, width, height),
         );
-        assert!(rw < 1.2, "white noise: {rw}");
+        assert!(rw < 1.05, "white noise: {rw}");
         assert!(rb > BLOB_FULL, "filtered noise: {rb}");
         assert_eq!(noise_correlation(&white, 4, 4), 1.0);
+    }
+
+    /// Texture is not taken for correlated noise: white noise over a texture whose period
+    /// (8 by 6 pixels) makes the stride-two differences larger than the stride-one ones
+    /// stays below the blob test and the gain (it reads 1.11). The earlier measure, with the
+    /// energies taken in separate directions at each stride on a grid of every fourth
+    /// pixel, read 1.34 here (1.26 at two thirds of the texture's amplitude).
+    #[test]
+    fn texture_under_white_noise_reads_as_white_noise() {
+        let (width, height) = (96, 80);
+        let noise = planes(width, height, 3, 5);
+        let tau = std::f32::consts::TAU;
+        let z: Vec<Vec<f32>> = noise
+            .iter()
+            .map(|p| {
+                p.iter()
+                    .enumerate()
+                    .map(|(i, &n)| {
+                        let (x, y) = ((i % width) as f32, (i / width) as f32);
+                        // planes' noise is uniform on [0.5, 1.5) × a gradient, with rare
+                        // outliers: centred and held to a small amplitude
+                        let n = (n.min(2.0) - 0.5).clamp(-1.0, 1.0) * 0.1;
+                        1.0 + 0.03 * (tau * x / 8.0).sin() * (tau * y / 6.0).sin() + n
+                    })
+                    .collect()
+            })
+            .collect();
+        let rho = noise_correlation(&z, width, height);
+        assert!(rho < BLOB_START, "textured white noise: {rho}");
+        assert_eq!(noise_gain(rho), 1.0);
+        assert_eq!(blob_weight(rho), 0.0);
+    }
+
+    #[test]
+    fn large_frames_are_sampled_on_a_grid_of_at_least_the_minimum_count() {
+        assert_eq!(sample_step(252, 188), 1);
+        assert_eq!(sample_step(956, 536), 2);
+        assert_eq!(sample_step(1916, 1076), 5);
+        assert_eq!(sample_step(3836, 2156), 11);
+        for (w, h) in [
+            (1, 1),
+            (700, 300),
+            (1916, 1076),
+            (7676, 4316),
+            (16380, 16380),
+            (50_000, 3),
+        ] {
+            let s = sample_step(w, h);
+            let points = w.div_ceil(s) * h.div_ceil(s);
+            assert!(
+                points >= SAMPLES.min(w * h),
+                "{w}×{h}: step {s}, {points} points"
+            );
+            let coarser = w.div_ceil(s + 1) * h.div_ceil(s + 1);
+            assert!(coarser < SAMPLES, "{w}×{h}: step {s} could be {}", s + 1);
+        }
     }
 }
