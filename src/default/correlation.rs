@@ -13,21 +13,23 @@ const CORRELATION_STEPS: f32 = 128.0;
 
 /// The correlation at which the blob firefly test starts to count, and at which it counts
 /// fully: the box-filtered fixtures give up to 1.04, Cycles' Blackman-Harris filter up to
-/// 1.12, Mitsuba's default Gaussian pixel filter 1.22–1.28 (fully on for all of those).
-const BLOB_START: f32 = 1.15;
+/// 1.12 (1.18 on the textured room at 128 spp), Mitsuba's default Gaussian pixel filter
+/// 1.22–1.28 (fully on for all of those).
+const BLOB_START: f32 = 1.19;
 /// See [`BLOB_START`].
-const BLOB_FULL: f32 = 1.2;
+const BLOB_FULL: f32 = 1.215;
 
 /// The noise energy is multiplied by `1 + GAIN_SLOPE · (correlation − GAIN_START)`, at
 /// most [`GAIN_MAX`], for the noise that a wide pixel filter correlates and the stride-one
 /// differences underrate. The three were chosen on Gaussian-filter re-renders of the
 /// cornell and glossy scenes at 2–32 spp (`fixtures/render.py --rfilter gaussian`; cornell
 /// at 4 and 16 spp is shipped as `fixtures/cornell_gaussian`), where with the blob test
-/// they turn a 1–4 dB loss to the tuned baselines into a gain in every cell. Steep: the
-/// Gaussian filter's noise wants the largest gain, and nothing below 1.15 has any.
-const GAIN_START: f32 = 1.15;
+/// they turn a 1–4 dB loss to the tuned baselines into a gain in every cell. Steep, in the
+/// gap between the filters: the Gaussian filter's noise wants the largest gain, and the
+/// Blackman-Harris frames, up to 1.18, none.
+const GAIN_START: f32 = 1.19;
 /// See [`GAIN_START`].
-const GAIN_SLOPE: f32 = 40.0;
+const GAIN_SLOPE: f32 = 100.0;
 /// See [`GAIN_START`].
 const GAIN_MAX: f32 = 6.0;
 
