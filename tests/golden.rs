@@ -86,11 +86,11 @@ fn default_preset_matches_the_goldens() {
 }
 
 /// FNV-1a over the bits of every sample, plane after plane, with the size first.
-fn fnv1a(width: usize, height: usize, planes: &[Vec<f32>]) -> u64 {
+fn fnv1a(width: usize, height: usize, planes: &[&[f32]]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     let words = [width as u32, height as u32, planes.len() as u32]
         .into_iter()
-        .chain(planes.iter().flatten().map(|v| v.to_bits()));
+        .chain(planes.iter().flat_map(|p| p.iter()).map(|v| v.to_bits()));
     for w in words {
         for b in w.to_le_bytes() {
             h ^= u64::from(b);
@@ -121,7 +121,7 @@ fn the_default_preset_with_render_passes_matches_the_golden_hashes() {
             let out = awam::denoise_guided(&decoded.image, &passes.guides, &awam::Params::DEFAULT)
                 .unwrap();
             let img = &out.image;
-            let planes: Vec<Vec<f32>> = img.color.iter().chain(&img.alpha).cloned().collect();
+            let planes: Vec<&[f32]> = img.color.iter().chain(&img.alpha).map(|p| &p[..]).collect();
             let name = input.file_name().unwrap().to_string_lossy().into_owned();
             lines.push(format!(
                 "{name} {:016x}",

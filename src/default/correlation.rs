@@ -63,9 +63,8 @@ pub(crate) fn noise_correlation(z: &[Vec<f32>], width: usize, height: usize) -> 
     let step = sample_step(width - 2 * MARGIN, height - 2 * MARGIN);
     // (E1, E2) of every sampled pixel, in raster order
     let pairs: Vec<(f32, f32)> = (MARGIN..height - MARGIN)
-        .step_by(step)
-        .collect::<Vec<_>>()
         .into_par_iter()
+        .step_by(step)
         .flat_map_iter(|y| {
             (MARGIN..width - MARGIN)
                 .step_by(step)
