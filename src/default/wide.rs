@@ -49,46 +49,36 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
         return;
     }
     let guard_rows: Vec<Vec<&[f32]>> = guards.iter().map(|g| g.plane.rows()).collect();
-    let guard_planes = Extended::new(&guard_rows, width, |v| v);
+    let guard_planes = Extended::new(&guard_rows, width, height);
     let inv_tolerance: Vec<f32> = guards.iter().map(|g| g.inv_tolerance).collect();
-    // each iteration's result, row by row, each row holding the channels one after the
-    // other; the next iteration reads it, and only the last is copied into `values`
-    let mut next = vec![0f32; width * height * nc];
+    // two sets of planes made once, each iteration reading one and writing the other: the
+    // frame's memory is touched four times over instead of once a plane an iteration
+    // (fresh pages cost more than the arithmetic on them)
+    let value_rows: Vec<Vec<&[f32]>> = values.iter().map(|p| rows(p, width)).collect();
+    let mut current = Extended::new(&value_rows, width, height);
+    let mut next = Extended::zeros(nc, width, height);
     for level in 0..LEVELS {
-        let (z, v) = {
-            let value_rows: Vec<Vec<&[f32]>> = if level == 0 {
-                values.iter().map(|p| rows(p, width)).collect()
-            } else {
-                (0..nc)
-                    .map(|c| {
-                        next.chunks_exact(width * nc)
-                            .map(|r| &r[c * width..(c + 1) * width])
-                            .collect()
-                    })
-                    .collect()
-            };
-            (
-                Extended::new(&value_rows, width, |v| v.max(0.0).sqrt()),
-                Extended::new(&value_rows, width, |v| v),
-            )
-        };
         let level = Level {
             step: 1 << level,
             width,
-            values: &v,
-            z: &z,
+            values: &current,
             guards: &guard_planes,
             inv_tolerance: &inv_tolerance,
         };
-        next.par_chunks_mut(width * nc)
+        next.rows_inside_mut(height)
             .enumerate()
-            .for_each(|(y, out)| wide_row_on(isa, &level, y, out));
+            .for_each(|(y, out)| {
+                wide_row_on(isa, &level, y, out);
+                repeat_sides(out, nc, width);
+            });
+        next.repeat_end_rows(height);
+        std::mem::swap(&mut current, &mut next);
     }
     for (c, plane) in values.iter_mut().enumerate() {
         plane
             .par_chunks_mut(width)
-            .zip(next.par_chunks(width * nc))
-            .for_each(|(o, n)| o.copy_from_slice(&n[c * width..(c + 1) * width]));
+            .enumerate()
+            .for_each(|(y, o)| o.copy_from_slice(&current.row(c, y as isize)[BORDER..][..width]));
     }
 }
 
@@ -100,6 +90,18 @@ fn rows(plane: &[f32], width: usize) -> Vec<&[f32]> {
 /// The rows `dy` = −s, 0, s away from row `y` of every plane of `planes`.
 fn tap_rows(planes: &Extended, y: isize, s: isize) -> [Vec<&[f32]>; 3] {
     [-s, 0, s].map(|dy| (0..planes.planes).map(|p| planes.row(p, y + dy)).collect())
+}
+
+/// Fills the border of one row of every plane of an [`Extended`] (`block`, the planes'
+/// rows one after the other) from its end samples, as [`Extended`] describes.
+fn repeat_sides(block: &mut [f32], planes: usize, width: usize) {
+    let stride = block.len() / planes;
+    for row in block.chunks_exact_mut(stride) {
+        let (first, last) = (row[BORDER], row[BORDER + width - 1]);
+        let (left, rest) = row.split_at_mut(BORDER);
+        left.iter_mut().for_each(|v| *v = first);
+        rest[width..].iter_mut().for_each(|v| *v = last);
+    }
 }
 
 /// Planes with [`BORDER`] samples on every side (and [`CHUNK`] more on the right) that
@@ -117,33 +119,54 @@ pub(crate) struct Extended {
 const BORDER: usize = 1 << (LEVELS - 1);
 
 impl Extended {
-    /// `f` of every sample of the planes whose rows are `rows[plane]`, `width` long.
-    fn new(rows: &[Vec<&[f32]>], width: usize, f: impl Fn(f32) -> f32 + Sync) -> Extended {
+    /// `planes` planes for an image `width × height`, all zero.
+    fn zeros(planes: usize, width: usize, height: usize) -> Extended {
         // CHUNK more on the right, so that the last chunk of a row may read a whole chunk
         let stride = width + 2 * BORDER + CHUNK;
-        let planes = rows.len();
-        let height = rows.first().map_or(0, Vec::len);
-        let mut data = vec![0f32; stride * planes * (height + 2 * BORDER)];
-        if planes > 0 {
-            data.par_chunks_exact_mut(stride * planes)
-                .enumerate()
-                .for_each(|(y, out)| {
-                    let y = y.saturating_sub(BORDER).min(height - 1);
-                    for (out, p) in out.chunks_exact_mut(stride).zip(rows) {
-                        let row = p[y];
-                        let (left, rest) = out.split_at_mut(BORDER);
-                        let (mid, right) = rest.split_at_mut(width);
-                        left.iter_mut().for_each(|v| *v = f(row[0]));
-                        mid.iter_mut().zip(row).for_each(|(o, &v)| *o = f(v));
-                        right.iter_mut().for_each(|v| *v = f(row[width - 1]));
-                    }
-                });
-        }
         Extended {
-            data,
+            data: vec![0f32; stride * planes * (height + 2 * BORDER)],
             stride,
             planes,
         }
+    }
+
+    /// The planes whose rows are `rows[plane]`, `width` long, `height` of them.
+    fn new(rows: &[Vec<&[f32]>], width: usize, height: usize) -> Extended {
+        let mut e = Extended::zeros(rows.len(), width, height);
+        if rows.is_empty() {
+            return e;
+        }
+        e.rows_inside_mut(height)
+            .enumerate()
+            .for_each(|(y, block)| {
+                let stride = block.len() / rows.len();
+                for (out, p) in block.chunks_exact_mut(stride).zip(rows) {
+                    out[BORDER..][..width].copy_from_slice(p[y]);
+                }
+                repeat_sides(block, rows.len(), width);
+            });
+        e.repeat_end_rows(height);
+        e
+    }
+
+    /// Rows 0 to `height` − 1, each the block of every plane's row.
+    fn rows_inside_mut(&mut self, height: usize) -> rayon::slice::ChunksExactMut<'_, f32> {
+        let block = self.stride * self.planes;
+        self.data[BORDER * block..(BORDER + height) * block].par_chunks_exact_mut(block)
+    }
+
+    /// Fills the rows above and below the image (`height` rows) with its first and last.
+    fn repeat_end_rows(&mut self, height: usize) {
+        let block = self.stride * self.planes;
+        let (above, rest) = self.data.split_at_mut(BORDER * block);
+        let (inside, below) = rest.split_at_mut(height * block);
+        let (first, last) = (&inside[..block], &inside[(height - 1) * block..]);
+        above
+            .chunks_exact_mut(block)
+            .for_each(|r| r.copy_from_slice(first));
+        below
+            .chunks_exact_mut(block)
+            .for_each(|r| r.copy_from_slice(last));
     }
 
     /// Row `y` (from −[`BORDER`] to height − 1 + BORDER) of plane `p`, from column −BORDER.
@@ -154,13 +177,12 @@ impl Extended {
     }
 }
 
-/// One iteration of the wide pass: its taps `step` apart, the values it averages and their
-/// z (one plane per colour channel), and the guards with their factors.
+/// One iteration of the wide pass: its taps `step` apart, the values it averages (one
+/// plane per colour channel), and the guards with their factors.
 pub(crate) struct Level<'a> {
     step: usize,
     width: usize,
     values: &'a Extended,
-    z: &'a Extended,
     guards: &'a Extended,
     inv_tolerance: &'a [f32],
 }
@@ -175,37 +197,45 @@ fn chunk(row: &[f32], offset: usize) -> &[f32; CHUNK] {
     row[offset..offset + CHUNK].try_into().unwrap()
 }
 
-/// Row `y` of one iteration, into `out` (the channels' rows one after the other). Taps
-/// outside the image read its border (the planes are [`Extended`]). Every pixel's sums run
-/// over the taps, channels and guards in one fixed order, with no fused multiply-add,
-/// whatever the instruction set the loops over a chunk are vectorised for: the same bits
-/// on each. The last chunk of a row computes lanes past its end too (from the border's
-/// samples) and keeps only those inside.
+/// What the colour term compares: √ of a working value (a negative one as 0).
+#[inline(always)]
+fn z_of(v: f32) -> f32 {
+    v.max(0.0).sqrt()
+}
+
+/// Row `y` of one iteration, into `out` (the row of every plane of an [`Extended`] like
+/// the level's values, written inside the image only). Taps outside the image read its
+/// border (the planes are [`Extended`]). Every pixel's sums run over the taps, channels
+/// and guards in one fixed order, with no fused multiply-add, whatever the instruction set
+/// the loops over a chunk are vectorised for: the same bits on each. The last chunk of a
+/// row computes lanes past its end too (from the border's samples) and keeps only those
+/// inside.
 #[inline(always)]
 pub(crate) fn filter_row(level: &Level, y: usize, out: &mut [f32]) {
     let Level {
         step,
         width,
         values,
-        z,
         guards,
         inv_tolerance,
     } = *level;
     let nc = values.planes;
     let inv_nc = 1.0 / nc as f32;
     let (y, s) = (y as isize, step as isize);
-    let (zs, vs, gs) = (
-        tap_rows(z, y, s),
-        tap_rows(values, y, s),
-        tap_rows(guards, y, s),
-    );
+    let (vs, gs) = (tap_rows(values, y, s), tap_rows(guards, y, s));
     for x0 in (0..width).step_by(CHUNK) {
         let n = CHUNK.min(width - x0);
         // column x of the image is BORDER + x in an extended row
         let centre = BORDER + x0;
+        let mut zc = [[0f32; CHUNK]; 4];
+        for (zc, r) in zc.iter_mut().zip(&vs[1]) {
+            for (z, &v) in zc.iter_mut().zip(chunk(r, centre)) {
+                *z = z_of(v);
+            }
+        }
         let mut zbar = [0f32; CHUNK];
-        for r in &zs[1] {
-            for (a, &v) in zbar.iter_mut().zip(chunk(r, centre)) {
+        for zc in &zc[..nc] {
+            for (a, &v) in zbar.iter_mut().zip(zc) {
                 *a += v;
             }
         }
@@ -227,9 +257,9 @@ pub(crate) fn filter_row(level: &Level, y: usize, out: &mut [f32]) {
                     continue;
                 }
                 let mut t = [0f32; CHUNK];
-                for (r, c) in zs[ky].iter().zip(&zs[1]) {
-                    for ((t, &a), &b) in t.iter_mut().zip(chunk(r, at)).zip(chunk(c, centre)) {
-                        *t += (a - b).abs();
+                for (r, zc) in vs[ky].iter().zip(&zc) {
+                    for ((t, &a), &b) in t.iter_mut().zip(chunk(r, at)).zip(zc) {
+                        *t += (z_of(a) - b).abs();
                     }
                 }
                 for (t, &i) in t.iter_mut().zip(&inv_colour) {
@@ -252,8 +282,10 @@ pub(crate) fn filter_row(level: &Level, y: usize, out: &mut [f32]) {
             }
         }
         // the centre's own tap has weight ¼, so den ≥ ¼
-        for (o, a) in out.chunks_exact_mut(width).zip(&acc) {
-            for ((o, &a), &d) in o[x0..x0 + n].iter_mut().zip(&a[..n]).zip(&den[..n]) {
+        let stride = values.stride;
+        for (o, a) in out.chunks_exact_mut(stride).zip(&acc) {
+            let o = &mut o[BORDER + x0..][..n];
+            for ((o, &a), &d) in o.iter_mut().zip(&a[..n]).zip(&den[..n]) {
                 *o = a / d;
             }
         }
