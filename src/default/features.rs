@@ -293,51 +293,45 @@ pub(crate) fn albedo_spread(
     if out.is_empty() {
         return out;
     }
-    let mut lo = vec![0f32; width * height];
-    let mut hi = vec![0f32; width * height];
-    for a in albedo {
-        // along the rows: min and max over [x − r, x + r], as shifted slices
-        lo.par_chunks_mut(width)
-            .zip(hi.par_chunks_mut(width))
-            .zip(a.par_chunks(width))
-            .for_each(|((lo, hi), row)| {
-                let row: Vec<f32> = row.iter().map(|&v| unit_albedo(v)).collect();
-                lo.copy_from_slice(&row);
-                hi.copy_from_slice(&row);
-                for k in 1..=r.min(width.saturating_sub(1)) {
-                    // the sample k to the right, then the one k to the left
-                    for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(&row[k..]) {
-                        *l = l.min(v);
-                        *h = h.max(v);
-                    }
-                    for ((l, h), &v) in lo[k..].iter_mut().zip(&mut hi[k..]).zip(&row) {
-                        *l = l.min(v);
-                        *h = h.max(v);
+    // row by row, each with its own scratch: the minimum and maximum down the columns
+    // over [y − r, y + r], then along the row over [x − r, x + r] (min and max are exact,
+    // so the order gives the same values), with no frame-sized temporaries
+    let scratch = || [(); 4].map(|_| vec![0f32; width]);
+    out.par_chunks_mut(width).enumerate().for_each_init(
+        scratch,
+        |[col_lo, col_hi, lo, hi], (y, o)| {
+            let rows = y.saturating_sub(r)..(y + r + 1).min(height);
+            for a in albedo {
+                let mut rows = rows.clone().map(|yy| &a[yy * width..(yy + 1) * width]);
+                let first = rows.next().expect("the window holds row y");
+                for ((l, h), &v) in col_lo.iter_mut().zip(col_hi.iter_mut()).zip(first) {
+                    (*l, *h) = (unit_albedo(v), unit_albedo(v));
+                }
+                for row in rows {
+                    for ((l, h), &v) in col_lo.iter_mut().zip(col_hi.iter_mut()).zip(row) {
+                        let v = unit_albedo(v);
+                        (*l, *h) = (l.min(v), h.max(v));
                     }
                 }
-            });
-        // down the columns: the same over [y − r, y + r], a row at a time
-        out.par_chunks_mut(width).enumerate().for_each(|(y, o)| {
-            let (s, e) = (y.saturating_sub(r), (y + r + 1).min(height));
-            let (mut mn, mut mx) = (
-                lo[s * width..(s + 1) * width].to_vec(),
-                hi[s * width..(s + 1) * width].to_vec(),
-            );
-            for yy in s + 1..e {
-                let (l, h) = (
-                    &lo[yy * width..(yy + 1) * width],
-                    &hi[yy * width..(yy + 1) * width],
-                );
-                for x in 0..width {
-                    mn[x] = mn[x].min(l[x]);
-                    mx[x] = mx[x].max(h[x]);
+                lo.copy_from_slice(col_lo);
+                hi.copy_from_slice(col_hi);
+                for k in 1..=r.min(width - 1) {
+                    // the column k to the right, then the one k to the left
+                    let right = col_lo[k..].iter().zip(&col_hi[k..]);
+                    for ((l, h), (&a, &b)) in lo.iter_mut().zip(hi.iter_mut()).zip(right) {
+                        (*l, *h) = (l.min(a), h.max(b));
+                    }
+                    let left = col_lo.iter().zip(col_hi.iter());
+                    for ((l, h), (&a, &b)) in lo[k..].iter_mut().zip(&mut hi[k..]).zip(left) {
+                        (*l, *h) = (l.min(a), h.max(b));
+                    }
+                }
+                for ((o, &l), &h) in o.iter_mut().zip(lo.iter()).zip(hi.iter()) {
+                    *o = o.max(h - l);
                 }
             }
-            for x in 0..width {
-                o[x] = o[x].max(mx[x] - mn[x]);
-            }
-        });
-    }
+        },
+    );
     out
 }
 
