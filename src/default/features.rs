@@ -305,12 +305,12 @@ pub(crate) fn albedo_spread(
                 let mut rows = rows.clone().map(|yy| &a[yy * width..(yy + 1) * width]);
                 let first = rows.next().expect("the window holds row y");
                 for ((l, h), &v) in col_lo.iter_mut().zip(col_hi.iter_mut()).zip(first) {
-                    (*l, *h) = (unit_albedo(v), unit_albedo(v));
+                    (*l, *h) = (spread_albedo(v), spread_albedo(v));
                 }
                 for row in rows {
                     for ((l, h), &v) in col_lo.iter_mut().zip(col_hi.iter_mut()).zip(row) {
-                        let v = unit_albedo(v);
-                        (*l, *h) = (l.min(v), h.max(v));
+                        let v = spread_albedo(v);
+                        (*l, *h) = (lower(*l, v), higher(*h, v));
                     }
                 }
                 lo.copy_from_slice(col_lo);
@@ -319,20 +319,52 @@ pub(crate) fn albedo_spread(
                     // the column k to the right, then the one k to the left
                     let right = col_lo[k..].iter().zip(&col_hi[k..]);
                     for ((l, h), (&a, &b)) in lo.iter_mut().zip(hi.iter_mut()).zip(right) {
-                        (*l, *h) = (l.min(a), h.max(b));
+                        (*l, *h) = (lower(*l, a), higher(*h, b));
                     }
                     let left = col_lo.iter().zip(col_hi.iter());
                     for ((l, h), (&a, &b)) in lo[k..].iter_mut().zip(&mut hi[k..]).zip(left) {
-                        (*l, *h) = (l.min(a), h.max(b));
+                        (*l, *h) = (lower(*l, a), higher(*h, b));
                     }
                 }
                 for ((o, &l), &h) in o.iter_mut().zip(lo.iter()).zip(hi.iter()) {
-                    *o = o.max(h - l);
+                    *o = higher(*o, h - l);
                 }
             }
         },
     );
     out
+}
+
+/// [`unit_albedo`] for [`albedo_spread`], with −0 as +0 too: the spread's minima and
+/// maxima then meet no NaN and no signed zero, so plain comparisons (one instruction a
+/// lane, where `f32::min` takes three) give exactly the values `f32::min` and `max` would.
+#[inline(always)]
+fn spread_albedo(v: f32) -> f32 {
+    if v > 0.0 {
+        v.min(1.0)
+    } else {
+        0.0
+    }
+}
+
+/// The smaller of two numbers that are not NaN.
+#[inline(always)]
+fn lower(a: f32, b: f32) -> f32 {
+    if b < a {
+        b
+    } else {
+        a
+    }
+}
+
+/// The larger of two numbers that are not NaN.
+#[inline(always)]
+fn higher(a: f32, b: f32) -> f32 {
+    if b > a {
+        b
+    } else {
+        a
+    }
 }
 
 #[cfg(test)]
@@ -361,6 +393,7 @@ mod tests {
         albedo[1][40 % n] = f32::NAN;
         albedo[2][100 % n] = 7.0;
         albedo[0][7 % n] = -1.0;
+        albedo[2][3 % n] = -0.0;
         let spread = albedo_spread(&albedo, width, height, r);
         for y in 0..height {
             for x in 0..width {
