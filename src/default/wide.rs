@@ -51,9 +51,10 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
     let guard_rows: Vec<Vec<&[f32]>> = guards.iter().map(|g| g.plane.rows()).collect();
     let guard_planes = Extended::new(&guard_rows, width, height);
     let inv_tolerance: Vec<f32> = guards.iter().map(|g| g.inv_tolerance).collect();
-    // two sets of planes made once, each iteration reading one and writing the other: the
-    // frame's memory is touched four times over instead of once a plane an iteration
-    // (fresh pages cost more than the arithmetic on them)
+    // two sets of planes made once, each iteration reading one and writing the other
+    // (and the colour term's z taken from the values as it reads them), instead of two
+    // fresh bordered copies and a result buffer at every iteration: in a fresh process
+    // new pages cost about as much as the arithmetic done on them
     let value_rows: Vec<Vec<&[f32]>> = values.iter().map(|p| rows(p, width)).collect();
     let mut current = Extended::new(&value_rows, width, height);
     let mut next = Extended::zeros(nc, width, height);
