@@ -109,8 +109,9 @@ fn tiled_planes(src: &[Vec<f32>], sw: usize, sh: usize, w: usize, h: usize) -> V
 
 /// The default preset on a 1920x1080 frame tiled from the checker fixture with passes,
 /// with and without them (the same frame), to see what the feature terms cost; and the
-/// wide pass alone on that frame, the largest single cost of the passes (its time includes
-/// one copy of the six guard planes, which the preset does not make).
+/// wide pass alone on that frame, which costs about as much as the second pass's feature
+/// terms (its time includes one copy of the six guard planes, which the preset does not
+/// make).
 fn guided(c: &mut Criterion) {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("fixtures/checker_aov/checker_aov_0016spp.exr");
