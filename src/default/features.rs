@@ -335,16 +335,13 @@ pub(crate) fn albedo_spread(
     out
 }
 
-/// [`unit_albedo`] for [`albedo_spread`], with −0 as +0 too: the spread's minima and
-/// maxima then meet no NaN and no signed zero, so plain comparisons (one instruction a
-/// lane, where `f32::min` takes three) give exactly the values `f32::min` and `max` would.
+/// [`unit_albedo`] for [`albedo_spread`], with −0 as +0 too (adding +0 changes only
+/// that): the spread's minima and maxima then meet no NaN and no signed zero, so the plain
+/// comparisons of [`lower`] and [`higher`], cheaper than `f32::min`'s handling of NaN,
+/// give exactly the values `f32::min` and `max` would.
 #[inline(always)]
 fn spread_albedo(v: f32) -> f32 {
-    if v > 0.0 {
-        v.min(1.0)
-    } else {
-        0.0
-    }
+    unit_albedo(v) + 0.0
 }
 
 /// The smaller of two numbers that are not NaN.
