@@ -111,7 +111,7 @@ fn tiled_planes(src: &[Vec<f32>], sw: usize, sh: usize, w: usize, h: usize) -> V
 /// with and without them (the same frame), to see what the feature terms cost; and the
 /// wide pass alone on that frame, which costs about as much as the second pass's feature
 /// terms (its time includes one copy of the six guard planes, which the preset does not
-/// make).
+/// make); and the albedo's non-local means alone.
 fn guided(c: &mut Criterion) {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("fixtures/checker_aov/checker_aov_0016spp.exr");
@@ -155,6 +155,13 @@ fn guided(c: &mut Criterion) {
                 criterion::BatchSize::LargeInput,
             )
         });
+        // the albedo's non-local means (docs/algorithm.md 4.3) at the strength the preset
+        // gives it at 16 spp (0.4 times a median noise level of about 0.14)
+        if let Some(albedo) = &guides.albedo {
+            g.bench_function(BenchmarkId::new("albedo-nl-means-1920x1080", n), |b| {
+                b.iter(|| pool.install(|| awam::bench::albedo_nl_means(albedo, w, h, 0.056)))
+            });
+        }
         g.bench_function(BenchmarkId::new("default-1920x1080-no-passes", n), |b| {
             b.iter(|| pool.install(|| awam::denoise(&img, &Params::DEFAULT).unwrap()))
         });

@@ -170,7 +170,7 @@ fn a_still_blender_shot_gains_a_decibel_on_every_frame() {
         let (pt, ft) = scores("still", &temporal);
         eprintln!("--aux {aux}: spatial {ps:.2?} flicker {fs:.2}; --temporal {n} {pt:.2?} flicker {ft:.2}");
         // measured at --temporal 3: without passes +1.37 dB or more on every frame, flicker
-        // 6.95 -> 2.98; with them (accumulated too) +2.48 dB or more, 6.49 -> 2.15 (OIDN's
+        // 6.95 -> 2.98; with them (accumulated too) +2.34 dB or more, 5.89 -> 1.95 (OIDN's
         // flicker 8.12 without passes, 5.86 with them)
         for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pt)) {
             assert!(

@@ -38,6 +38,14 @@ const BLEND_START: f32 = 0.2;
 const BLEND_SLOPE: f32 = 5.0;
 /// See [`BLEND_START`].
 const BLEND_MAX: f32 = 0.7;
+/// The strength of the non-local means that give the albedo the regression reads its fit
+/// at ([`super::albedo`]) is this many times the frame's median noise level: patches
+/// whose mean L1 distance (over the three channels) is that much apart weigh e times less.
+/// 0.4 and 0.5 gain more on the 960×540 room and the checker but lose up to 0.27 dB on
+/// the pixel-scale brick of the 256×192 room at 16–32 spp and up to 0.11 dB on the
+/// 160×120 Blender shot frames; 0.3 gains on all of them but the two rooms at 32 spp
+/// (docs 4.3).
+const TARGET_PER_NOISE: f32 = 0.3;
 /// The normals' scale (L1 distance of unit vectors): loose, since normals change smoothly
 /// over curved surfaces, which the passes should still average across.
 const NORMAL_SCALE: f32 = 1.0;
@@ -49,6 +57,9 @@ pub(crate) struct Features {
     pub(crate) planes: Vec<Padded>,
     /// Albedo samples that were outside [0, 1] (or not finite).
     pub(crate) albedo_clamped: usize,
+    /// The albedo the regression reads its fit at (3 planes, unpadded, divided by the
+    /// albedo's scale, 4.3), if it makes one.
+    pub(crate) target: Vec<Vec<f32>>,
     /// The albedo's scale, if there is an albedo.
     albedo_scale: Option<f32>,
     /// The frame's median noise level the scales follow.
@@ -63,22 +74,24 @@ impl Features {
         Features {
             planes: Vec::new(),
             albedo_clamped: 0,
+            target: Vec::new(),
             albedo_scale: None,
             noise: 0.0,
             albedo_carries: false,
         }
     }
 
-    /// The feature planes of `guides` for a `width × height` frame with a border of `pad`,
-    /// whose median noise level (in z units) is `noise`.
+    /// The feature planes of `guides` for a `width × height` frame of `channels` colour
+    /// channels with a border of `pad`, whose median noise level (in z units) is `noise`.
     pub(crate) fn new(
         guides: &Guides,
-        (width, height): (usize, usize),
+        (width, height, channels): (usize, usize, usize),
         pad: usize,
         noise: f32,
         spread: Option<&[f32]>,
     ) -> Features {
         let mut planes = Vec::new();
+        let mut target = Vec::new();
         let mut albedo_clamped = 0;
         let mut albedo_scale = None;
         if let Some(albedo) = &guides.albedo {
@@ -94,6 +107,28 @@ impl Features {
                     .iter()
                     .map(|p| Padded::map(p, width, height, pad, |v| inv * unit_albedo(v))),
             );
+            // the regression's (an RGB beauty's, fitted channel by channel) reading point
+            if channels == 3 && albedo.len() == 3 {
+                let unit: Vec<Vec<f32>> = albedo
+                    .iter()
+                    .map(|p| p.par_iter().map(|&v| unit_albedo(v)).collect())
+                    .collect();
+                let h = TARGET_PER_NOISE * noise;
+                // a frame without noise (or a level that is not a number) reads the fit at
+                // the albedo itself
+                let filtered = if h > 0.0 {
+                    super::albedo::nl_means(&unit, width, height, h)
+                } else {
+                    unit
+                };
+                target = filtered
+                    .into_iter()
+                    .map(|mut p| {
+                        p.par_iter_mut().for_each(|v| *v *= inv);
+                        p
+                    })
+                    .collect();
+            }
         }
         if let Some(normal) = &guides.normal {
             planes.extend(unit_normals(
@@ -113,6 +148,7 @@ impl Features {
         Features {
             planes,
             albedo_clamped,
+            target,
             albedo_scale,
             noise,
             albedo_carries,

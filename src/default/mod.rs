@@ -9,11 +9,12 @@
 //! 5. [`pass`] (3.5): two filtering passes, a fixed 7×7 one whose result guides a second
 //!    whose window grows by the effective count of its neighbours; with render passes
 //!    ([`features`], section 4) the second also weighs by albedo and normal and fits the
-//!    colour to the albedo.
+//!    colour to the albedo, read at the albedo filtered by [`albedo`].
 //! 6. [`working`] again: the second pass's result back to the input's values.
 //!
 //! [`planes`] and [`sort`] hold what several stages share.
 
+mod albedo;
 mod correlation;
 mod features;
 mod firefly;
@@ -60,6 +61,12 @@ pub fn wide_pass(values: &mut [Vec<f32>], width: usize, height: usize, guards: &
         })
         .collect();
     wide::wide_pass(values, width, height, &guards);
+}
+
+/// The non-local means of the albedo (4.3) with strength `h` over albedo planes held to
+/// [0, 1] (unpadded, `width` wide): for the benches.
+pub fn albedo_nl_means(albedo: &[Vec<f32>], width: usize, height: usize, h: f32) -> Vec<Vec<f32>> {
+    albedo::nl_means(albedo, width, height, h)
 }
 
 /// The first pass uses a fixed window of this side (or `--max-window`, if smaller); only
@@ -183,7 +190,7 @@ fn prepare_working(
             features::loosen(&mut inv_sigma, noise, p.sigma_i as f32, &spread);
             spread
         });
-        Features::new(guides, (w, h), pad, noise, spread.as_deref())
+        Features::new(guides, (w, h, nc), pad, noise, spread.as_deref())
     };
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
@@ -197,6 +204,7 @@ fn prepare_working(
         inv_sigma: &inv_sigma,
         features: &[],
         regression: None,
+        target: &[],
         others: &[],
         width: w,
         height: h,
@@ -542,6 +550,7 @@ fn second_pass(
         inv_sigma: &centre.inv_sigma,
         features: &centre.features.planes,
         regression: centre.features.regression(nc),
+        target: &centre.features.target,
         others: &other_inputs,
         width: w,
         height: h,

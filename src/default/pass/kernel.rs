@@ -231,6 +231,9 @@ pub(crate) struct PassPlanes<'a, const N: usize, const M: usize> {
     /// The albedo regression, if this pass makes one (the first three feature planes are
     /// then the albedo, and `N` is 3).
     pub(crate) regression: Option<Regression>,
+    /// With the regression: per colour channel, the albedo (in feature units, unpadded)
+    /// the fit is read at; none: the centre's own.
+    pub(crate) target: Option<[&'a [f32]; N]>,
 }
 
 /// The albedo regression of a pass (docs/algorithm.md 4.3): each colour channel is fitted
@@ -385,6 +388,14 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             others!();
         }
         if let (true, Some(r)) = (regress, p.regression) {
+            // the reading point's albedo relative to the centre's, per channel
+            let target: [[f32; L]; N] = match p.target {
+                Some(t) => std::array::from_fn(|c| {
+                    let t: [f32; L] = load_part(t[c], i, n);
+                    std::array::from_fn(|k| t[k] - centre.f[c][k])
+                }),
+                None => [[0.0; L]; N],
+            };
             for (c, o) in out.iter_mut().enumerate() {
                 for (k, o) in o[x..x + n].iter_mut().enumerate() {
                     let iw = 1.0 / s.w[k];
@@ -394,8 +405,9 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
                     let cov = s.dx[c][k] * iw - mean * d;
                     // more albedo never means less light: a negative slope is noise
                     let slope = (cov / var).max(0.0);
-                    // the fit at the (blended) centre's albedo, d = 0 (or the first ring's)
-                    let at = r.blend * first_ring_d[c][k];
+                    // the fit at the filtered albedo (or the centre's, d = 0), blended
+                    // towards the first ring's mean
+                    let at = (1.0 - r.blend) * target[c][k] + r.blend * first_ring_d[c][k];
                     *o = finish((mean + slope * (at - d)).max(0.0));
                 }
             }

@@ -13,7 +13,7 @@ use crate::cpu::Isa;
 use crate::error::Result;
 use crate::params::Params;
 use dispatch::filter_row_on;
-pub(crate) use dispatch::wide_row_on;
+pub(crate) use dispatch::{albedo_band_on, wide_row_on};
 pub(crate) use exp::exp_neg;
 pub(crate) use kernel::Regression;
 use kernel::{frame_offsets, rings, OtherFrame, PassPlanes, Sources};
@@ -33,6 +33,9 @@ pub(crate) struct PassInput<'a> {
     /// The albedo regression, if this pass makes one: the first three feature planes are
     /// then the albedo, and there are three colour channels.
     pub(crate) regression: Option<Regression>,
+    /// With the regression: the albedo (in feature units, unpadded, one plane per colour
+    /// channel) its fit is read at instead of the centre's own (4.3); none: the centre's.
+    pub(crate) target: &'a [Vec<f32>],
     /// Neighbouring frames whose samples the pass also takes (temporal filtering).
     pub(crate) others: &'a [OtherInput<'a>],
     pub(crate) width: usize,
@@ -163,6 +166,8 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
         // T = 0 (also written −0) never trusts the centre: 1/T is the largest finite
         // factor, not ∞, so that a zero distance gives weight 1 rather than 0 · ∞
         regression: if M >= 3 { input.regression } else { None },
+        target: (M >= 3 && input.target.len() == N)
+            .then(|| std::array::from_fn(|c| input.target[c].as_slice())),
         inv_t: if p.threshold > 0.0 {
             (1.0 / p.threshold).min(f64::from(f32::MAX)) as f32
         } else {

@@ -14,6 +14,7 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
         inv_sigma,
         features,
         regression,
+        target,
         others,
         size: (width, height),
         window: (window, max_window),
@@ -145,7 +146,12 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
                         let (mean, d) = (acc[c] / w, sd[c] / w);
                         let var = (sdd[c] / w - d * d).max(0.0) + f64::from(r.ridge);
                         let slope = ((sdx[c] / w - mean * d) / var).max(0.0);
-                        let at = f64::from(r.blend) * first_ring_d[c];
+                        let t = f64::from(r.blend);
+                        // the filtered albedo's offset from the centre's, if given
+                        let to = target
+                            .get(c)
+                            .map_or(0.0, |p| f64::from(p[i]) - f64::from(features[c][i]));
+                        let at = (1.0 - t) * to + t * first_ring_d[c];
                         (mean + slope * (at - d)).max(0.0) as f32
                     }
                 };
@@ -165,6 +171,9 @@ struct Case {
     features: Vec<Vec<f32>>,
     /// The albedo regression (the first three feature planes are then the albedo).
     regression: Option<Regression>,
+    /// With the regression, the albedo its fit is read at (one plane per colour channel),
+    /// or none.
+    target: Vec<Vec<f32>>,
     /// Neighbouring frames (temporal filtering).
     others: Vec<OtherCase>,
     size: (usize, usize),
@@ -214,6 +223,7 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
         .collect();
     let input = PassInput {
         regression: case.regression,
+        target: &case.target,
         values: &values,
         z: &case.z,
         inv_sigma: &case.inv_sigma,
@@ -262,14 +272,18 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
             ridge: 0.05,
             blend: 0.4,
         });
+        // (feature planes, regression, whether the fit is read at a filtered albedo)
         let cases = [
-            (0, None),
-            (3, None),
-            (6, None),
-            (3, regression),
-            (6, regression),
+            (0, None, false),
+            (3, None, false),
+            (6, None, false),
+            (3, regression, false),
+            (3, regression, true),
+            (6, regression, true),
         ];
-        for (frames, (m, regression)) in [0, 2].into_iter().flat_map(|f| cases.map(|c| (f, c))) {
+        for (frames, (m, regression, targeted)) in
+            [0, 2].into_iter().flat_map(|f| cases.map(|c| (f, c)))
+        {
             let values = planes(width, height, 3, seed);
             let others = (1..=frames)
                 .map(|k| OtherCase {
@@ -299,6 +313,11 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                     .collect(),
                 features: planes(width, height, m, seed + 300),
                 regression,
+                target: if targeted {
+                    planes(width, height, 3, seed + 800)
+                } else {
+                    Vec::new()
+                },
                 others,
                 size,
                 window,
