@@ -87,8 +87,9 @@ const OIDN_NO_PASSES: [(&str, [f64; 5]); 2] = [
 
 /// The measured table: PSNR of the default preset with and without the passes, in every
 /// cell of both fixtures (`cargo test --test guided -- --nocapture` prints it). Passes must
-/// gain at least 1.9 dB in every cell (measured: at least +2.17 dB, checker 4 spp), and
-/// with them awam must be ahead of OIDN without passes (measured: by 0.60 dB or more).
+/// gain at least 1.9 dB in every cell (measured: at least +2.68 dB, room 2 spp), and with
+/// them awam must be ahead of OIDN without passes (measured: by 0.94 dB or more, room 2
+/// spp).
 #[test]
 fn passes_gain_in_every_cell_of_both_fixtures() {
     let mut worst = f64::INFINITY;
