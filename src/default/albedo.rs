@@ -226,7 +226,7 @@ fn filter_tile(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::default::testing::planes;
+    use crate::default::testing::{matches_twin_on_every_isa, planes};
 
     /// Non-local means in f64 with the standard exp, pixel by pixel, clamping every
     /// coordinate to the image.
@@ -276,25 +276,9 @@ mod tests {
                 .map(|p| p.into_iter().map(|v| (v * 0.8).min(1.0)).collect())
                 .collect();
             let want = slow(&a, w, h, 0.05);
-            let mut first: Option<Vec<Vec<f32>>> = None;
-            for isa in Isa::all() {
-                let got = nl_means_on(isa, &a, w, h, 0.05);
-                for (g, s) in got.iter().zip(&want) {
-                    for (k, (&x, &y)) in g.iter().zip(s).enumerate() {
-                        assert!(
-                            (f64::from(x) - y).abs() <= 1e-4 * y.abs().max(1e-2),
-                            "{isa:?}, {w}×{h} sample {k}: {x} against {y}"
-                        );
-                    }
-                }
-                let bits = |v: &[Vec<f32>]| -> Vec<u32> {
-                    v.iter().flatten().map(|v| v.to_bits()).collect()
-                };
-                match &first {
-                    None => first = Some(got),
-                    Some(f) => assert_eq!(bits(&got), bits(f), "{isa:?}, {w}×{h}"),
-                }
-            }
+            matches_twin_on_every_isa(&want, 1e-2, &format!("{w}×{h}"), |isa| {
+                nl_means_on(isa, &a, w, h, 0.05)
+            });
         }
     }
 

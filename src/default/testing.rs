@@ -26,3 +26,31 @@ pub(crate) fn planes(width: usize, height: usize, nc: usize, seed: u64) -> Vec<V
         })
         .collect()
 }
+
+/// Runs `run` on every instruction set and checks each result against a slow twin's
+/// `want` (each sample within 1e-4 of the larger of |want| and `floor`), and that every
+/// set gives the same bits; `what` names the case in a failure.
+pub(crate) fn matches_twin_on_every_isa(
+    want: &[Vec<f64>],
+    floor: f64,
+    what: &str,
+    mut run: impl FnMut(crate::cpu::Isa) -> Vec<Vec<f32>>,
+) {
+    let mut first: Option<Vec<u32>> = None;
+    for isa in crate::cpu::Isa::all() {
+        let got = run(isa);
+        for (g, s) in got.iter().zip(want) {
+            for (k, (&a, &b)) in g.iter().zip(s).enumerate() {
+                assert!(
+                    (f64::from(a) - b).abs() <= 1e-4 * b.abs().max(floor),
+                    "{isa:?}, {what} sample {k}: {a} against {b}"
+                );
+            }
+        }
+        let bits: Vec<u32> = got.iter().flatten().map(|v| v.to_bits()).collect();
+        match &first {
+            None => first = Some(bits),
+            Some(f) => assert_eq!(&bits, f, "{isa:?}, {what}: not the same bits"),
+        }
+    }
+}

@@ -296,7 +296,7 @@ pub(crate) fn filter_row(level: &Level, y: usize, out: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::default::testing::planes;
+    use crate::default::testing::{matches_twin_on_every_isa, planes};
 
     /// The wide pass in f64 with the standard exp, pixel by pixel.
     fn slow(values: &[Vec<f32>], w: usize, h: usize, guards: &[(Vec<f32>, f64)]) -> Vec<Vec<f64>> {
@@ -371,27 +371,11 @@ mod tests {
                 h,
                 &[(guide[0].clone(), 3.0), (guide[1].clone(), 0.5)],
             );
-            let mut first: Option<Vec<Vec<f32>>> = None;
-            for isa in Isa::all() {
+            matches_twin_on_every_isa(&want, 1e-3, &format!("{w}×{h}"), |isa| {
                 let mut got = values.clone();
                 wide_pass_on(isa, &mut got, w, h, &guards);
-                for (g, s) in got.iter().zip(&want) {
-                    for (k, (&a, &b)) in g.iter().zip(s).enumerate() {
-                        assert!(
-                            (f64::from(a) - b).abs() <= 1e-4 * b.abs().max(1e-3),
-                            "{isa:?}, {w}×{h} sample {k}: {a} against {b}"
-                        );
-                    }
-                }
-                // the same bits for every instruction set
-                let bits = |v: &[Vec<f32>]| -> Vec<u32> {
-                    v.iter().flatten().map(|v| v.to_bits()).collect()
-                };
-                match &first {
-                    None => first = Some(got),
-                    Some(f) => assert_eq!(bits(&got), bits(f), "{isa:?}, {w}×{h}"),
-                }
-            }
+                got
+            });
         }
     }
 
