@@ -7,6 +7,7 @@
 //! (along an edge, over a texel), which keeps the texture and takes out most of that
 //! noise.
 
+use super::features::unit_albedo;
 use super::pass::{albedo_band_on, exp_neg};
 use crate::cpu::Isa;
 use rayon::prelude::*;
@@ -22,12 +23,19 @@ const PAD: usize = SEARCH + PATCH;
 /// rows.
 const BAND: usize = 16;
 
-/// The albedo planes (held to [0, 1], unpadded, `width × height`) filtered by non-local
-/// means with strength `h`: each pixel the mean of its 5×5 window, weighted by
-/// exp(−D / h), D the mean over the 3×3 patch of the L1 distance (over the planes) between
-/// the neighbour's patch and the centre's; outside the image the edge repeats.
-pub(crate) fn nl_means(albedo: &[Vec<f32>], width: usize, height: usize, h: f32) -> Vec<Vec<f32>> {
-    nl_means_on(Isa::detect(), albedo, width, height, h)
+/// The albedo planes (unpadded, `width × height`), held to [0, 1] as the passes read them,
+/// filtered by non-local means with strength `h`, times `scale`: each pixel the mean of its
+/// 5×5 window, weighted by exp(−D / h), D the mean over the 3×3 patch of the L1 distance
+/// (over the planes) between the neighbour's patch and the centre's; outside the image the
+/// edge repeats.
+pub(crate) fn nl_means(
+    albedo: &[Vec<f32>],
+    width: usize,
+    height: usize,
+    h: f32,
+    scale: f32,
+) -> Vec<Vec<f32>> {
+    nl_means_on(Isa::detect(), albedo, width, height, h, scale)
 }
 
 /// [`nl_means`] with its row loop built for `isa`.
@@ -37,6 +45,7 @@ pub(crate) fn nl_means_on(
     width: usize,
     height: usize,
     h: f32,
+    scale: f32,
 ) -> Vec<Vec<f32>> {
     let nc = albedo.len();
     let mut out = vec![vec![0f32; width * height]; nc];
@@ -45,7 +54,10 @@ pub(crate) fn nl_means_on(
     }
     let padded = Replicated::new(albedo, width, height);
     // every weight's exponent is the patch's summed distance times this
-    let scale = 1.0 / (9.0 * h);
+    let factors = Factors {
+        distance: 1.0 / (9.0 * h),
+        out: scale,
+    };
     let mut bands: Vec<Vec<&mut [f32]>> = (0..height.div_ceil(BAND)).map(|_| Vec::new()).collect();
     for plane in out.iter_mut() {
         for (band, rows) in plane.chunks_mut(BAND * width).zip(bands.iter_mut()) {
@@ -57,13 +69,21 @@ pub(crate) fn nl_means_on(
         |scratch, (b, mut rows)| {
             let y0 = b * BAND;
             let n = BAND.min(height - y0);
-            albedo_band_on(isa, &padded, scale, y0, n, scratch, &mut rows);
+            albedo_band_on(isa, &padded, factors, y0, n, scratch, &mut rows);
         },
     );
     out
 }
 
-/// The albedo planes with [`PAD`] samples on every side repeating the edge.
+/// What a band multiplies by: every patch distance, and every result.
+#[derive(Clone, Copy)]
+pub(crate) struct Factors {
+    distance: f32,
+    out: f32,
+}
+
+/// The albedo planes, held to [0, 1], with [`PAD`] samples on every side repeating the
+/// edge.
 pub(crate) struct Replicated {
     data: Vec<Vec<f32>>,
     stride: usize,
@@ -80,8 +100,12 @@ impl Replicated {
                 for (yy, row) in d.chunks_exact_mut(stride).enumerate() {
                     let y = (yy as isize - PAD as isize).clamp(0, height as isize - 1) as usize;
                     let src = &p[y * width..][..width];
-                    row[PAD..][..width].copy_from_slice(src);
-                    let (first, last) = (src[0], src[width - 1]);
+                    let inside = &mut row[PAD..][..width];
+                    inside
+                        .iter_mut()
+                        .zip(src)
+                        .for_each(|(o, &v)| *o = unit_albedo(v));
+                    let (first, last) = (inside[0], inside[width - 1]);
                     row[..PAD].iter_mut().for_each(|v| *v = first);
                     row[PAD + width..].iter_mut().for_each(|v| *v = last);
                 }
@@ -137,23 +161,23 @@ impl Scratch {
 #[inline(always)]
 pub(crate) fn filter_band(
     a: &Replicated,
-    scale: f32,
+    factors: Factors,
     y0: usize,
     n: usize,
     scratch: &mut Scratch,
     rows: &mut [&mut [f32]],
 ) {
-    let (width, nc) = (a.width, a.data.len());
+    let width = a.width;
     for x0 in (0..width).step_by(TILE) {
         let tw = TILE.min(width - x0);
-        filter_tile(a, scale, (y0, n), (x0, tw), scratch);
+        filter_tile(a, factors.distance, (y0, n), (x0, tw), scratch);
         let Scratch { acc, den, .. } = &*scratch;
-        for (c, out) in rows.iter_mut().enumerate().take(nc) {
+        for (c, out) in rows.iter_mut().enumerate() {
             for r in 0..n {
                 let o = &mut out[r * width + x0..][..tw];
                 let (s, d) = (&acc[c][r * TILE..][..tw], &den[r * TILE..][..tw]);
                 for ((o, &s), &d) in o.iter_mut().zip(s).zip(d) {
-                    *o = s / d;
+                    *o = s / d * factors.out;
                 }
             }
         }
@@ -277,7 +301,7 @@ mod tests {
                 .collect();
             let want = slow(&a, w, h, 0.05);
             matches_twin_on_every_isa(&want, 1e-2, &format!("{w}×{h}"), |isa| {
-                nl_means_on(isa, &a, w, h, 0.05)
+                nl_means_on(isa, &a, w, h, 0.05, 1.0)
             });
         }
     }
@@ -287,7 +311,7 @@ mod tests {
         let (w, h) = (30, 20);
         let flat = vec![vec![0.4f32; w * h]; 3];
         // every weight is 1 and the mean of 25 equal values rounds to within an ulp or two
-        assert!(nl_means(&flat, w, h, 0.1)
+        assert!(nl_means(&flat, w, h, 0.1, 1.0)
             .iter()
             .flatten()
             .all(|&v| (v - 0.4).abs() < 1e-6));
@@ -300,7 +324,7 @@ mod tests {
                     .collect()
             })
             .collect();
-        let out = nl_means(&step, w, h, 0.02);
+        let out = nl_means(&step, w, h, 0.02, 1.0);
         for (i, &v) in out[0].iter().enumerate() {
             let want = if i % w < 15 { 0.2 } else { 0.8 };
             assert!((v - want).abs() < 1e-3, "pixel {i}: {v}");

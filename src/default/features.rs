@@ -109,25 +109,17 @@ impl Features {
             );
             // the regression's (an RGB beauty's, fitted channel by channel) reading point
             if channels == 3 && albedo.len() == 3 {
-                let unit: Vec<Vec<f32>> = albedo
-                    .iter()
-                    .map(|p| p.par_iter().map(|&v| unit_albedo(v)).collect())
-                    .collect();
                 let h = TARGET_PER_NOISE * noise;
                 // a frame without noise (or a level that is not a number) reads the fit at
                 // the albedo itself
-                let filtered = if h > 0.0 {
-                    super::albedo::nl_means(&unit, width, height, h)
+                target = if h > 0.0 {
+                    super::albedo::nl_means(albedo, width, height, h, inv)
                 } else {
-                    unit
+                    albedo
+                        .iter()
+                        .map(|p| p.par_iter().map(|&v| inv * unit_albedo(v)).collect())
+                        .collect()
                 };
-                target = filtered
-                    .into_iter()
-                    .map(|mut p| {
-                        p.par_iter_mut().for_each(|v| *v *= inv);
-                        p
-                    })
-                    .collect();
             }
         }
         if let Some(normal) = &guides.normal {
@@ -208,7 +200,7 @@ impl Features {
 }
 
 /// An albedo sample as the passes read it: NaN to 0, the rest held to [0, 1].
-fn unit_albedo(v: f32) -> f32 {
+pub(crate) fn unit_albedo(v: f32) -> f32 {
     if v >= 0.0 {
         v.min(1.0)
     } else {

@@ -63,10 +63,10 @@ pub fn wide_pass(values: &mut [Vec<f32>], width: usize, height: usize, guards: &
     wide::wide_pass(values, width, height, &guards);
 }
 
-/// The non-local means of the albedo (4.3) with strength `h` over albedo planes held to
-/// [0, 1] (unpadded, `width` wide): for the benches.
+/// The non-local means of the albedo (4.3) with strength `h` over albedo planes (unpadded,
+/// `width` wide, held to [0, 1] as the passes read them): for the benches.
 pub fn albedo_nl_means(albedo: &[Vec<f32>], width: usize, height: usize, h: f32) -> Vec<Vec<f32>> {
-    albedo::nl_means(albedo, width, height, h)
+    albedo::nl_means(albedo, width, height, h, 1.0)
 }
 
 /// The first pass uses a fixed window of this side (or `--max-window`, if smaller); only

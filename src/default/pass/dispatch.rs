@@ -3,7 +3,7 @@
 
 use super::kernel::{filter_row, PassPlanes};
 use crate::cpu::{Isa, AVX2_LANES, AVX512_LANES, BASE_LANES};
-use crate::default::albedo::{self, Replicated, Scratch};
+use crate::default::albedo::{self, Factors, Replicated, Scratch};
 use crate::default::wide::{self, Level};
 
 #[cfg(target_arch = "x86_64")]
@@ -98,26 +98,26 @@ pub(crate) fn wide_row_on(isa: Isa, level: &Level, y: usize, out: &mut [f32]) {
 #[target_feature(enable = "avx2")]
 fn albedo_band_avx2(
     a: &Replicated,
-    scale: f32,
+    factors: Factors,
     y0: usize,
     n: usize,
     scratch: &mut Scratch,
     rows: &mut [&mut [f32]],
 ) {
-    albedo::filter_band(a, scale, y0, n, scratch, rows);
+    albedo::filter_band(a, factors, y0, n, scratch, rows);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn albedo_band_avx512(
     a: &Replicated,
-    scale: f32,
+    factors: Factors,
     y0: usize,
     n: usize,
     scratch: &mut Scratch,
     rows: &mut [&mut [f32]],
 ) {
-    albedo::filter_band(a, scale, y0, n, scratch, rows);
+    albedo::filter_band(a, factors, y0, n, scratch, rows);
 }
 
 /// [`albedo::filter_band`] built for `isa`.
@@ -125,27 +125,27 @@ fn albedo_band_avx512(
 pub(crate) fn albedo_band_on(
     isa: Isa,
     a: &Replicated,
-    scale: f32,
+    factors: Factors,
     y0: usize,
     n: usize,
     scratch: &mut Scratch,
     rows: &mut [&mut [f32]],
 ) {
     match isa {
-        Isa::Base => albedo::filter_band(a, scale, y0, n, scratch, rows),
+        Isa::Base => albedo::filter_band(a, factors, y0, n, scratch, rows),
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => {
             debug_assert!(std::arch::is_x86_feature_detected!("avx2"));
             // SAFETY: `Isa::Avx2` is only made when the CPU reports AVX2 (`Isa::detect`,
             // `Isa::all`), the one feature `albedo_band_avx2` is built for.
-            unsafe { albedo_band_avx2(a, scale, y0, n, scratch, rows) }
+            unsafe { albedo_band_avx2(a, factors, y0, n, scratch, rows) }
         }
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => {
             debug_assert!(std::arch::is_x86_feature_detected!("avx512f"));
             // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the one
             // feature `albedo_band_avx512` is built for.
-            unsafe { albedo_band_avx512(a, scale, y0, n, scratch, rows) }
+            unsafe { albedo_band_avx512(a, factors, y0, n, scratch, rows) }
         }
     }
 }
