@@ -7,7 +7,8 @@
 //! 3. [`firefly`] (3.3): single and blob fireflies, graded, moved towards robust medians.
 //! 4. [`noise`] (3.4): the local noise level that scales every photometric weight.
 //! 5. [`pass`] (3.5): two filtering passes, a fixed 7×7 one whose result guides a second
-//!    whose window grows by the effective count of its neighbours; with render passes
+//!    whose window grows by the effective count of its neighbours (without render passes
+//!    the guide keeps, by [`detail`], the texture that stands above the noise); with render passes
 //!    ([`features`], section 4) the second also weighs by albedo and normal and fits the
 //!    colour to the albedo, read at the albedo filtered by [`albedo`].
 //! 6. [`working`] again: the second pass's result back to the input's values.
@@ -16,6 +17,7 @@
 
 mod albedo;
 mod correlation;
+mod detail;
 mod features;
 mod firefly;
 mod noise;
@@ -34,7 +36,7 @@ use crate::image::Image;
 use crate::output::Denoised;
 use crate::params::Params;
 use features::Features;
-use pass::PassInput;
+use pass::{Outputs, PassInput};
 
 use planes::Padded;
 use rayon::prelude::*;
@@ -212,16 +214,29 @@ fn prepare_working(
     let first_guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
     let first = FIRST_PASS_WINDOW.min(p.max_window);
     let mut guide: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
-    let rows = guide.iter_mut().map(Padded::rows_mut).collect();
-    pass::run(
-        &first_input,
-        &first_guide,
-        (first, first),
-        p,
-        rows,
-        None,
-        |u| space.to_z(u),
-    )?;
+    // without render passes, the same pass's sharp result too (3.5), towards which the
+    // guide moves where texture stands above the noise; with them, the features guard
+    // the texture (a sharper guide lost up to 0.15 dB there). Not for an accumulation
+    // (section 5): on the still Mitsuba shot its worst frame at --temporal 4 fell from
+    // +1.02 to +0.98 dB over the spatial mode
+    let mut sharp: Vec<Padded> = if features.planes.is_empty() && !accumulated {
+        (0..nc).map(|_| Padded::zeros(w, h, pad)).collect()
+    } else {
+        Vec::new()
+    };
+    let out = Outputs {
+        planes: guide.iter_mut().map(Padded::rows_mut).collect(),
+        sharp: (!sharp.is_empty()).then(|| sharp.iter_mut().map(Padded::rows_mut).collect()),
+        noisy: None,
+    };
+    pass::run(&first_input, &first_guide, (first, first), p, out, |u| {
+        space.to_z(u)
+    })?;
+    drop(first_guide);
+    if !sharp.is_empty() {
+        detail::keep_detail(&mut guide, &sharp, &inv_sigma, p.sigma_i as f32);
+    }
+    drop(sharp);
     Ok(Prepared {
         space,
         values,
@@ -557,11 +572,14 @@ fn second_pass(
     };
     let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; nc];
     let mut noisy_mask = vec![0u8; w * h];
-    let rows = out
-        .iter_mut()
-        .map(|o| o.chunks_exact_mut(w).collect())
-        .collect();
-    let noisy = Some(&mut noisy_mask[..]);
+    let outputs = Outputs {
+        planes: out
+            .iter_mut()
+            .map(|o| o.chunks_exact_mut(w).collect())
+            .collect(),
+        sharp: None,
+        noisy: Some(&mut noisy_mask[..]),
+    };
     let windows = (p.window, p.max_window);
     let space = &centre.space;
     // 5: the guide, too, from every frame where it matches
@@ -574,12 +592,12 @@ fn second_pass(
         &merged[..]
     };
     match centre.features.wide_guards() {
-        None => pass::run(&second_pass, guide, windows, p, rows, noisy, |u| {
+        None => pass::run(&second_pass, guide, windows, p, outputs, |u| {
             space.to_output(u)
         })?,
         Some(guards) => {
             // 4.4: the wide pass on the linear working values, then back to the input's
-            pass::run(&second_pass, guide, windows, p, rows, noisy, |u| {
+            pass::run(&second_pass, guide, windows, p, outputs, |u| {
                 space.to_linear(u)
             })?;
             wide::wide_pass(&mut out, w, h, &guards);
@@ -602,13 +620,21 @@ fn second_pass(
 /// second differences (1) averaged over 7×7 (3) of those, so up to 7; the first guide is a
 /// 3×3 mean (4); the first pass (window 7) reads guide and values 3 away and its centre's
 /// noise level, so its result moves up to max(7, 4 + 3) = 7; the second pass reads that
-/// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window). With an
-/// `albedo` (that carries information, 4.4) the wide pass reads the second pass's result
-/// 31 (1 + 2 + 4 + 8 + 16) further: 42 at the defaults.
+/// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window). Without
+/// render passes the guide is the first pass's result moved towards its sharp one by a
+/// 7×7 mean of their difference (3 more, [`detail::DETAIL_RADIUS`]): 14 at the defaults
+/// (with a normal pass but no albedo, 11 is the bound, and 14 still holds). With an
+/// `albedo` (that carries information, 4.4) there is no such move, and the wide pass reads
+/// the second pass's result 31 (1 + 2 + 4 + 8 + 16) further: 42 at the defaults.
 pub fn influence_radius(p: &Params, albedo: bool) -> usize {
     let noise = 3 + 1 + 3;
     let first = (noise).max(4 + FIRST_PASS_WINDOW.min(p.max_window) / 2);
-    let second = noise.max(first + p.max_window / 2);
+    let guide = if albedo {
+        first
+    } else {
+        first + detail::DETAIL_RADIUS
+    };
+    let second = noise.max(guide + p.max_window / 2);
     if albedo {
         second + wide::REACH
     } else {

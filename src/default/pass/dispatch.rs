@@ -12,10 +12,11 @@ fn filter_row_avx2<const N: usize, const M: usize, F: Fn(f32) -> f32>(
     p: &PassPlanes<N, M>,
     y: usize,
     out: &mut [&mut [f32]; N],
+    sharp: Option<&mut [&mut [f32]; N]>,
     noisy: Option<&mut [u8]>,
     finish: &F,
 ) {
-    filter_row::<N, M, AVX2_LANES, F>(p, y, out, noisy, finish);
+    filter_row::<N, M, AVX2_LANES, F>(p, y, out, sharp, noisy, finish);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -24,10 +25,11 @@ fn filter_row_avx512<const N: usize, const M: usize, F: Fn(f32) -> f32>(
     p: &PassPlanes<N, M>,
     y: usize,
     out: &mut [&mut [f32]; N],
+    sharp: Option<&mut [&mut [f32]; N]>,
     noisy: Option<&mut [u8]>,
     finish: &F,
 ) {
-    filter_row::<N, M, AVX512_LANES, F>(p, y, out, noisy, finish);
+    filter_row::<N, M, AVX512_LANES, F>(p, y, out, sharp, noisy, finish);
 }
 
 /// [`filter_row`] built for `isa`.
@@ -38,24 +40,25 @@ pub(crate) fn filter_row_on<const N: usize, const M: usize, F: Fn(f32) -> f32>(
     p: &PassPlanes<N, M>,
     y: usize,
     out: &mut [&mut [f32]; N],
+    sharp: Option<&mut [&mut [f32]; N]>,
     noisy: Option<&mut [u8]>,
     finish: &F,
 ) {
     match isa {
-        Isa::Base => filter_row::<N, M, BASE_LANES, F>(p, y, out, noisy, finish),
+        Isa::Base => filter_row::<N, M, BASE_LANES, F>(p, y, out, sharp, noisy, finish),
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => {
             debug_assert!(std::arch::is_x86_feature_detected!("avx2"));
             // SAFETY: `Isa::Avx2` is only made when the CPU reports AVX2 (`Isa::detect`,
             // `Isa::all`), the one feature `filter_row_avx2` is built for.
-            unsafe { filter_row_avx2(p, y, out, noisy, finish) }
+            unsafe { filter_row_avx2(p, y, out, sharp, noisy, finish) }
         }
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => {
             debug_assert!(std::arch::is_x86_feature_detected!("avx512f"));
             // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the one
             // feature `filter_row_avx512` is built for.
-            unsafe { filter_row_avx512(p, y, out, noisy, finish) }
+            unsafe { filter_row_avx512(p, y, out, sharp, noisy, finish) }
         }
     }
 }

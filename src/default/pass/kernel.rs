@@ -6,14 +6,21 @@
 use super::exp::exp_neg;
 
 /// A neighbour of a window: its place relative to the centre, in rows and columns and as
-/// an index offset in the padded planes, and its spatial weight β^(−d).
+/// an index offset in the padded planes, its spatial weight β^(−d), and the sharper one of
+/// a pass that also makes a sharp result, β^(−[`SHARP_DECAY`]·d).
 #[derive(Clone, Copy)]
 pub(crate) struct Offset {
     pub(crate) dy: isize,
     pub(crate) dx: isize,
     pub(crate) index: isize,
     pub(crate) alpha: f32,
+    pub(crate) alpha_sharp: f32,
 }
+
+/// A pass's sharp result (docs/algorithm.md 3.5) weighs its neighbours by β^(−d) raised
+/// to this power: at β = 1.4, 0.36 instead of 0.71 one pixel away and 0.05 instead of
+/// 0.36 three away.
+pub(crate) const SHARP_DECAY: f64 = 3.0;
 
 impl Offset {
     /// The offset (dy, dx) in padded planes of `stride`, `dt` frames away, with the
@@ -25,6 +32,7 @@ impl Offset {
             dx,
             index: dy * stride as isize + dx,
             alpha: (-d * ln_beta).exp() as f32,
+            alpha_sharp: (-d * ln_beta * SHARP_DECAY).exp() as f32,
         }
     }
 }
@@ -89,6 +97,9 @@ struct Sums<const N: usize, const L: usize> {
     d: [[f32; L]; N],
     dd: [[f32; L]; N],
     dx: [[f32; L]; N],
+    /// With a sharp result: its Σ w and Σ w·x.
+    sharp_w: [f32; L],
+    sharp_acc: [[f32; L]; N],
 }
 
 /// One group of `L` centres of a row and what every offset is compared with.
@@ -113,11 +124,18 @@ impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
     /// Adds the offsets of one ring: `BORDER` drops neighbours outside the image, `GROW`
     /// the centres that have stopped growing; `SQUARES` sums the squared weights (needed
     /// only while a later ring may still be refused); `REGRESS` the albedo regression's
-    /// sums. `extra`, per centre, is added to every weight's exponent.
+    /// sums; `SHARP` the sharp result's. `extra`, per centre, is added to every weight's
+    /// exponent.
     // Lane loops index several arrays in step: that is the shape the compiler vectorises.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
-    fn ring<const BORDER: bool, const GROW: bool, const SQUARES: bool, const REGRESS: bool>(
+    fn ring<
+        const BORDER: bool,
+        const GROW: bool,
+        const SQUARES: bool,
+        const REGRESS: bool,
+        const SHARP: bool,
+    >(
         &self,
         src: &Sources<N, M>,
         ring: &[Offset],
@@ -158,12 +176,26 @@ impl<const N: usize, const M: usize, const L: usize> Centre<'_, N, M, L> {
                 if let Some(extra) = extra {
                     t += extra[k];
                 }
-                let mut w = o.alpha * exp_neg(t);
+                let e = exp_neg(t);
+                let mut w = o.alpha * e;
                 if BORDER {
                     w *= valid[k];
                 }
                 if GROW {
                     w *= self.active[k];
+                }
+                if SHARP {
+                    let mut ws = o.alpha_sharp * e;
+                    if BORDER {
+                        ws *= valid[k];
+                    }
+                    if GROW {
+                        ws *= self.active[k];
+                    }
+                    s.sharp_w[k] += ws;
+                    for c in 0..N {
+                        s.sharp_acc[c][k] += ws * pn[c][k];
+                    }
                 }
                 s.w[k] += w;
                 if SQUARES {
@@ -234,6 +266,9 @@ pub(crate) struct PassPlanes<'a, const N: usize, const M: usize> {
     /// With the regression: per colour channel, the albedo (in feature units, unpadded)
     /// the fit is read at; none: the centre's own.
     pub(crate) target: Option<[&'a [f32]; N]>,
+    /// Whether the pass also makes a sharp result, with the spatial weights
+    /// [`Offset::alpha_sharp`] (only without feature planes).
+    pub(crate) sharp: bool,
 }
 
 /// The albedo regression of a pass (docs/algorithm.md 4.3): each colour channel is fitted
@@ -250,14 +285,16 @@ pub(crate) struct Regression {
     pub(crate) blend: f32,
 }
 
-/// Filters row `y` into `out` (one row per plane; each value `finish`ed) and writes
-/// 255 into `noisy` where the centre's own weight is below 0.5, `L` pixels at a time.
+/// Filters row `y` into `out` (one row per plane; each value `finish`ed), the sharp
+/// result into `sharp` if the pass makes one, and writes 255 into `noisy` where the
+/// centre's own weight is below 0.5, `L` pixels at a time.
 #[allow(clippy::needless_range_loop)]
 #[inline(always)]
 pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f32) -> f32>(
     p: &PassPlanes<N, M>,
     y: usize,
     out: &mut [&mut [f32]; N],
+    mut sharp_out: Option<&mut [&mut [f32]; N]>,
     mut noisy: Option<&mut [u8]>,
     finish: &F,
 ) {
@@ -280,6 +317,8 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             d: [[0.0; L]; N],
             dd: [[0.0; L]; N],
             dx: [[0.0; L]; N],
+            sharp_w: [0.0; L],
+            sharp_acc: [[0.0; L]; N],
         };
         let zc: [[f32; L]; N] = std::array::from_fn(|c| load_part(p.z[c], i, n));
         let pc: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], index));
@@ -291,8 +330,10 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             let w = exp_neg(d * inv_sigma[k] * p.inv_t);
             s.w[k] = w;
             s.w2[k] = w * w;
+            s.sharp_w[k] = w;
             for c in 0..N {
                 s.acc[c][k] = w * pc[c][k];
+                s.sharp_acc[c][k] = w * pc[c][k];
             }
         }
         if let Some(noisy) = noisy.as_deref_mut() {
@@ -311,6 +352,7 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             planes: p,
         };
         let regress = M >= 3 && p.regression.is_some();
+        let sharp = M == 0 && p.sharp;
         // the mean albedo difference over the centre and its first ring
         let mut first_ring_d = [[0f32; L]; N];
         let own = Sources {
@@ -325,9 +367,11 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
         macro_rules! go {
             ($src:expr, $ring:expr, $extra:expr, $b:literal, $g:literal, $s:literal) => {
                 if regress {
-                    centre.ring::<$b, $g, $s, true>($src, $ring, $extra, &mut s)
+                    centre.ring::<$b, $g, $s, true, false>($src, $ring, $extra, &mut s)
+                } else if sharp {
+                    centre.ring::<$b, $g, $s, false, true>($src, $ring, $extra, &mut s)
                 } else {
-                    centre.ring::<$b, $g, $s, false>($src, $ring, $extra, &mut s)
+                    centre.ring::<$b, $g, $s, false, false>($src, $ring, $extra, &mut s)
                 }
             };
         }
@@ -415,6 +459,13 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             for (c, o) in out.iter_mut().enumerate() {
                 for (k, o) in o[x..x + n].iter_mut().enumerate() {
                     *o = finish(s.acc[c][k] / s.w[k]);
+                }
+            }
+        }
+        if let (true, Some(sharp_out)) = (sharp, sharp_out.as_deref_mut()) {
+            for (c, o) in sharp_out.iter_mut().enumerate() {
+                for (k, o) in o[x..x + n].iter_mut().enumerate() {
+                    *o = finish(s.sharp_acc[c][k] / s.sharp_w[k]);
                 }
             }
         }

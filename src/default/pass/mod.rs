@@ -56,6 +56,15 @@ pub(crate) struct OtherInput<'a> {
     pub(crate) penalty: Option<&'a [f32]>,
 }
 
+/// Where a pass writes: per plane, its rows; per plane the rows of the sharp result, if
+/// the pass makes one (only without feature planes: spatial weights β^(−3d) instead of
+/// β^(−d), the same photometric weights); the noisy mask, if wanted.
+pub(crate) struct Outputs<'a> {
+    pub(crate) planes: Vec<Vec<&'a mut [f32]>>,
+    pub(crate) sharp: Option<Vec<Vec<&'a mut [f32]>>>,
+    pub(crate) noisy: Option<&'a mut [u8]>,
+}
+
 /// One filtering pass (the paper's steps 4–5 made fuzzy): every pixel becomes the weighted
 /// mean of its window, with spatial weight β^(−d), photometric weight
 /// exp(−(L1 guide distance) / (σ_I · noise)), and the centre's own weight
@@ -64,20 +73,19 @@ pub(crate) struct OtherInput<'a> {
 /// at `window` and grows ring by ring while (Σw)²/Σw² < `n_eff`, up to `max_window`. With
 /// the input's albedo regression (4.3) the result is the weighted linear fit in the albedo,
 /// read at the centre's, instead of the weighted mean. Writes `finish` of each result into
-/// `out` (per plane, its rows) and, if given, the noisy mask (centre weight below 0.5).
+/// `out` ([`Outputs`]).
 pub(crate) fn run<F: Fn(f32) -> f32 + Sync>(
     input: &PassInput,
     guide: &[Padded],
     (window, max_window): (usize, usize),
     p: &Params,
-    out: Vec<Vec<&mut [f32]>>,
-    noisy: Option<&mut [u8]>,
+    out: Outputs,
     finish: F,
 ) -> Result<()> {
     let isa = Isa::detect();
     macro_rules! go {
         ($n:literal, $m:literal) => {
-            pass_n::<$n, $m, F>(isa, input, guide, window, max_window, p, out, noisy, finish)
+            pass_n::<$n, $m, F>(isa, input, guide, window, max_window, p, out, finish)
         };
     }
     match (guide.len(), input.features.len()) {
@@ -103,8 +111,13 @@ pub(crate) fn run<F: Fn(f32) -> f32 + Sync>(
     Ok(())
 }
 
-/// One row of every output plane, and of the noisy mask if there is one.
-type OutputRow<'a, const N: usize> = ([&'a mut [f32]; N], Option<&'a mut [u8]>);
+/// One row of every output plane, of the sharp result's if there is one, and of the
+/// noisy mask if there is one.
+type OutputRow<'a, const N: usize> = (
+    [&'a mut [f32]; N],
+    Option<[&'a mut [f32]; N]>,
+    Option<&'a mut [u8]>,
+);
 
 #[allow(clippy::too_many_arguments)]
 fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
@@ -114,10 +127,13 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
     window: usize,
     max_window: usize,
     p: &Params,
-    out: Vec<Vec<&mut [f32]>>,
-    noisy: Option<&mut [u8]>,
+    out: Outputs,
     finish: F,
 ) {
+    debug_assert!(
+        M == 0 || out.sharp.is_none(),
+        "a sharp result only without features"
+    );
     let (width, height) = (input.width, input.height);
     let (pad, stride) = (guide[0].pad, guide[0].stride);
     let radius = max_window / 2;
@@ -173,22 +189,30 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
         } else {
             f32::MAX
         },
+        sharp: out.sharp.is_some(),
     };
-    // One entry per row: that row of every output plane and of the noisy mask.
+    // One entry per row: that row of every output plane, of the sharp result's and of the
+    // noisy mask.
     let mut planes_rows: Vec<std::vec::IntoIter<&mut [f32]>> =
-        out.into_iter().map(Vec::into_iter).collect();
-    let mut noisy_rows = noisy.map(|m| m.chunks_exact_mut(width));
+        out.planes.into_iter().map(Vec::into_iter).collect();
+    let mut sharp_rows: Option<Vec<std::vec::IntoIter<&mut [f32]>>> = out
+        .sharp
+        .map(|s| s.into_iter().map(Vec::into_iter).collect());
+    let mut noisy_rows = out.noisy.map(|m| m.chunks_exact_mut(width));
     let rows: Vec<OutputRow<N>> = (0..height)
         .map(|_| {
             (
                 std::array::from_fn(|c| planes_rows[c].next().expect("one row per plane")),
+                sharp_rows
+                    .as_mut()
+                    .map(|s| std::array::from_fn(|c| s[c].next().expect("one row per plane"))),
                 noisy_rows.as_mut().and_then(Iterator::next),
             )
         })
         .collect();
     rows.into_par_iter()
         .enumerate()
-        .for_each(|(y, (mut orow, noisy))| {
-            filter_row_on(isa, &planes, y, &mut orow, noisy, &finish);
+        .for_each(|(y, (mut orow, mut srow, noisy))| {
+            filter_row_on(isa, &planes, y, &mut orow, srow.as_mut(), noisy, &finish);
         });
 }

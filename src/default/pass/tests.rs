@@ -5,8 +5,9 @@ use super::*;
 use crate::default::testing::planes;
 
 /// The slow twin of a pass: each pixel on its own, windows cut to the image, f64 sums
-/// and the standard library's `exp`.
-fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
+/// and the standard library's `exp`. Returns the result, the centre weights and the sharp
+/// result (spatial weights β^(−3d), the same taps).
+fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>, Vec<Vec<f32>>) {
     let Case {
         values,
         z,
@@ -22,7 +23,9 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
     let (width, height, window, max_window) = (*width, *height, *window, *max_window);
     let nc = values.len();
     let mut out = vec![vec![0f32; width * height]; nc];
+    let mut sharp_out = vec![vec![0f32; width * height]; nc];
     let mut centre = vec![0f32; width * height];
+    let sharp_beta = p.beta.powf(kernel::SHARP_DECAY);
     for y in 0..height {
         for x in 0..width {
             let i = y * width + x;
@@ -45,6 +48,8 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
             centre[i] = wc as f32;
             let (mut w, mut w2) = (wc, wc * wc);
             let mut acc: Vec<f64> = (0..nc).map(|c| wc * f64::from(values[c][i])).collect();
+            // the sharp result's Σ w and Σ w·x
+            let mut sharp = (wc, acc.clone());
             // the regression's sums: Σ w·d, Σ w·d², Σ w·d·x per colour channel, and Σ w·d
             // over the centre and its first ring (the centre's own d is 0)
             let mut sd = vec![0f64; nc];
@@ -58,6 +63,7 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
             let add_others = |w: &mut f64,
                               w2: &mut f64,
                               acc: &mut [f64],
+                              sharp: &mut (f64, Vec<f64>),
                               sd: &mut [f64],
                               sdd: &mut [f64],
                               sdx: &mut [f64]| {
@@ -80,11 +86,15 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
                                 .sum();
                             let d = ((dy * dy + dx * dx) as f64 + (o.dt * o.dt) as f64).sqrt();
                             let penalty = o.penalty.as_ref().map_or(0.0, |e| f64::from(e[i]));
-                            let wn = p.beta.powf(-d) * (-dist * s - fdist - penalty).exp();
+                            let e = (-dist * s - fdist - penalty).exp();
+                            let wn = p.beta.powf(-d) * e;
+                            let ws = sharp_beta.powf(-d) * e;
                             *w += wn;
                             *w2 += wn * wn;
+                            sharp.0 += ws;
                             for c in 0..nc {
                                 acc[c] += wn * f64::from(o.values[c][j]);
+                                sharp.1[c] += ws * f64::from(o.values[c][j]);
                                 if regression.is_some() {
                                     let d = f64::from(o.features[c][j] - features[c][i]);
                                     sd[c] += wn * d;
@@ -98,7 +108,9 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
             };
             for r in 1..=max_r {
                 if r == others_at + 1 {
-                    add_others(&mut w, &mut w2, &mut acc, &mut sd, &mut sdd, &mut sdx);
+                    add_others(
+                        &mut w, &mut w2, &mut acc, &mut sharp, &mut sd, &mut sdd, &mut sdx,
+                    );
                 }
                 if r > (window / 2) as isize && w * w >= p.min_clean as f64 * w2 {
                     break;
@@ -116,11 +128,15 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
                         }
                         let j = ny as usize * width + nx as usize;
                         let d = ((dy * dy + dx * dx) as f64).sqrt();
-                        let wn = p.beta.powf(-d) * (-dist(j) * s - feature_dist(j)).exp();
+                        let e = (-dist(j) * s - feature_dist(j)).exp();
+                        let wn = p.beta.powf(-d) * e;
+                        let ws = sharp_beta.powf(-d) * e;
                         w += wn;
                         w2 += wn * wn;
+                        sharp.0 += ws;
                         for c in 0..nc {
                             acc[c] += wn * f64::from(values[c][j]);
+                            sharp.1[c] += ws * f64::from(values[c][j]);
                             if regression.is_some() {
                                 let d = f64::from(features[c][j] - features[c][i]);
                                 sd[c] += wn * d;
@@ -137,9 +153,12 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
                 }
             }
             if others_at == max_r {
-                add_others(&mut w, &mut w2, &mut acc, &mut sd, &mut sdd, &mut sdx);
+                add_others(
+                    &mut w, &mut w2, &mut acc, &mut sharp, &mut sd, &mut sdd, &mut sdx,
+                );
             }
             for c in 0..nc {
+                sharp_out[c][i] = (sharp.1[c] / sharp.0) as f32;
                 out[c][i] = match regression {
                     None => (acc[c] / w) as f32,
                     Some(r) => {
@@ -158,7 +177,7 @@ fn pass_reference(case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<f32>) {
             }
         }
     }
-    (out, centre)
+    (out, centre, sharp_out)
 }
 
 /// The inputs of one pass, unpadded.
@@ -190,8 +209,9 @@ struct OtherCase {
     penalty: Option<Vec<f32>>,
 }
 
-/// Runs a pass on `isa`, returning the planes (unfinished) and the noisy mask.
-fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
+/// Runs a pass on `isa`, returning the planes (unfinished), the noisy mask and, without
+/// feature planes, the sharp result (else no planes).
+fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>, Vec<Vec<f32>>) {
     let ((width, height), (window, max_window)) = (case.size, case.window);
     let pad = max_window / 2;
     let padded = |planes: &[Vec<f32>]| -> Vec<Padded> {
@@ -233,6 +253,11 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
         height,
     };
     let mut out = vec![vec![0f32; width * height]; 3];
+    let mut sharp = if features.is_empty() {
+        vec![vec![0f32; width * height]; 3]
+    } else {
+        Vec::new()
+    };
     let mut noisy = vec![0u8; width * height];
     let go = match features.len() {
         0 => pass_n::<3, 0, fn(f32) -> f32>,
@@ -246,13 +271,22 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>) {
         window,
         max_window,
         p,
-        out.iter_mut()
-            .map(|o| o.chunks_exact_mut(width).collect())
-            .collect(),
-        Some(&mut noisy),
+        Outputs {
+            planes: out
+                .iter_mut()
+                .map(|o| o.chunks_exact_mut(width).collect())
+                .collect(),
+            sharp: (!sharp.is_empty()).then(|| {
+                sharp
+                    .iter_mut()
+                    .map(|o| o.chunks_exact_mut(width).collect())
+                    .collect()
+            }),
+            noisy: Some(&mut noisy),
+        },
         |v| v,
     );
-    (out, noisy)
+    (out, noisy, sharp)
 }
 
 #[test]
@@ -322,8 +356,17 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                 size,
                 window,
             };
-            let (want, centre) = pass_reference(&case, &p);
+            let (want, centre, want_sharp) = pass_reference(&case, &p);
             let base = run_pass(Isa::Base, &case, &p);
+            assert_eq!(base.2.len(), if m == 0 { 3 } else { 0 });
+            for (c, (got, want)) in base.2.iter().zip(&want_sharp).enumerate() {
+                for (i, (g, w)) in got.iter().zip(want).enumerate() {
+                    assert!(
+                        (g - w).abs() <= 1e-4 * w.abs().max(1e-3),
+                        "sharp: seed {seed}, {frames} other frames, plane {c} pixel {i}: {g} against {w}"
+                    );
+                }
+            }
             for (c, (got, want)) in base.0.iter().zip(&want).enumerate() {
                 for (i, (g, w)) in got.iter().zip(want).enumerate() {
                     assert!(
@@ -355,6 +398,7 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                     got.1, base.1,
                     "{isa:?}, seed {seed}, {m} features, {regression:?}"
                 );
+                assert_eq!(bits(&got.2), bits(&base.2), "{isa:?}, seed {seed}, sharp");
             }
         }
     }

@@ -1,0 +1,186 @@
+//! The guide's detail (docs/algorithm.md 3.5): without render passes, the first pass's
+//! result (the second pass's guide) is moved towards a sharper estimate where the two
+//! differ by more than the noise explains. The first pass averages a fixed 7×7 window
+//! with spatial weight β^(−d); where the noise is low against the texture (brick, a wood
+//! grain, a checker at 16–32 samples per pixel) that blurs texture out of the guide, and
+//! the second pass, whose photometric weights read the guide, then blurs it out of the
+//! image too. The sharp estimate is the same pass with spatial weight β^(−3d), made in
+//! the same loop ([`super::pass::Outputs::sharp`]).
+
+use super::planes::{box_mean_into, Edges, Padded};
+use rayon::prelude::*;
+
+/// The squared difference of the two estimates is averaged over this radius (7×7, the
+/// noise level's window, 3.4).
+pub(crate) const DETAIL_RADIUS: usize = 3;
+/// Below this mean squared difference, in units of the squared local noise level, the
+/// guide stays as it is; from [`FULL_FROM`] on it is the sharp estimate, and linearly in
+/// between. Where the difference is noise alone it is about 0.04–0.07 (measured on the
+/// fixtures, Mitsuba's box filter and Cycles' Blackman-Harris alike).
+pub(crate) const DETAIL_FROM: f32 = 0.1;
+/// See [`DETAIL_FROM`].
+pub(crate) const FULL_FROM: f32 = 0.2;
+
+/// Moves each pixel of `guide` (padded, in z) towards `sharp` (padded alike) by
+/// `t = clamp((q − DETAIL_FROM) / (FULL_FROM − DETAIL_FROM), 0, 1)`, where q is the 7×7
+/// mean (cut to the image) of the squared difference of the two, averaged over the
+/// channels, divided by the square of the pixel's noise level, `1 / (σ_I · ι)` with ι
+/// from `inv_sigma` (unpadded).
+pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], inv_sigma: &[f32], sigma_i: f32) {
+    let Some(first) = guide.first() else {
+        return;
+    };
+    let (width, height) = (first.width, first.height);
+    if width == 0 || height == 0 {
+        return;
+    }
+    let nc = guide.len() as f32;
+    let mut d2 = vec![0f32; width * height];
+    {
+        let guide_rows: Vec<Vec<&[f32]>> = guide.iter().map(Padded::rows).collect();
+        let sharp_rows: Vec<Vec<&[f32]>> = sharp.iter().map(Padded::rows).collect();
+        d2.par_chunks_exact_mut(width)
+            .enumerate()
+            .for_each(|(y, row)| {
+                for (g, s) in guide_rows.iter().zip(&sharp_rows) {
+                    for ((o, g), s) in row.iter_mut().zip(g[y]).zip(s[y]) {
+                        let e = g - s;
+                        *o += e * e;
+                    }
+                }
+                row.iter_mut().for_each(|o| *o /= nc);
+            });
+    }
+    let mut tmp = vec![0f32; width * height];
+    let mut mean = vec![0f32; width * height];
+    box_mean_into(
+        &d2,
+        width,
+        height,
+        DETAIL_RADIUS,
+        Edges::Cut,
+        &mut tmp,
+        mean.chunks_exact_mut(width).collect(),
+        |v| v,
+    );
+    drop((d2, tmp));
+    for (g, s) in guide.iter_mut().zip(sharp) {
+        g.rows_mut()
+            .into_par_iter()
+            .zip(s.rows().into_par_iter())
+            .enumerate()
+            .for_each(|(y, (g, s))| {
+                let at = y * width;
+                let (mean, inv) = (&mean[at..at + width], &inv_sigma[at..at + width]);
+                for (((g, &s), &m), &inv) in g.iter_mut().zip(s).zip(mean).zip(inv) {
+                    let t = share(m, sigma_i * inv);
+                    *g += t * (s - *g);
+                }
+            });
+    }
+}
+
+/// How far towards the sharp estimate a pixel moves, from the mean squared difference `m`
+/// and `1 / level` (`σ_I · ι`).
+#[inline(always)]
+fn share(m: f32, inv_level: f32) -> f32 {
+    let q = m * inv_level * inv_level;
+    ((q - DETAIL_FROM) / (FULL_FROM - DETAIL_FROM)).clamp(0.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::default::testing::planes;
+
+    fn padded(planes: &[Vec<f32>], width: usize, height: usize) -> Vec<Padded> {
+        planes
+            .iter()
+            .map(|p| Padded::map(p, width, height, 4, |v| v))
+            .collect()
+    }
+
+    /// The slow twin: each pixel on its own, in f64.
+    #[test]
+    fn keep_detail_matches_slow_twin() {
+        let (width, height) = (19, 13);
+        let g = planes(width, height, 3, 21);
+        let s = planes(width, height, 3, 22);
+        // noise levels that put q on both sides of the ramp and on it
+        let inv: Vec<f32> = planes(width, height, 1, 23)[0]
+            .iter()
+            .map(|v| 0.2 + 2.0 * v.min(1.0))
+            .collect();
+        let sigma_i = 2.1f32;
+        let mut guide = padded(&g, width, height);
+        keep_detail(&mut guide, &padded(&s, width, height), &inv, sigma_i);
+        let (mut low, mut high, mut between) = (0, 0, 0);
+        for y in 0..height {
+            for x in 0..width {
+                let (mut sum, mut count) = (0f64, 0f64);
+                for yy in y.saturating_sub(3)..(y + 4).min(height) {
+                    for xx in x.saturating_sub(3)..(x + 4).min(width) {
+                        let j = yy * width + xx;
+                        sum += (0..3)
+                            .map(|c| (f64::from(g[c][j]) - f64::from(s[c][j])).powi(2))
+                            .sum::<f64>()
+                            / 3.0;
+                        count += 1.0;
+                    }
+                }
+                let i = y * width + x;
+                let level = 1.0 / (f64::from(sigma_i) * f64::from(inv[i]));
+                let q = sum / count / (level * level);
+                let t = ((q - 0.1) / 0.1).clamp(0.0, 1.0);
+                match t {
+                    t if t == 0.0 => low += 1,
+                    t if t == 1.0 => high += 1,
+                    _ => between += 1,
+                }
+                for c in 0..3 {
+                    let want = f64::from(g[c][i]) + t * (f64::from(s[c][i]) - f64::from(g[c][i]));
+                    let got = f64::from(guide[c].data[guide[c].at(x, y)]);
+                    assert!(
+                        (got - want).abs() <= 1e-4 * want.abs().max(1e-2),
+                        "({x}, {y}) plane {c}: {got} against {want}"
+                    );
+                }
+            }
+        }
+        assert!(low > 0 && high > 0 && between > 0, "{low} {high} {between}");
+    }
+
+    /// Where the two estimates differ by about the noise, the guide stays; where they
+    /// differ by several noise levels (texture the smooth one blurred), it becomes the
+    /// sharp one; the border samples are not touched.
+    #[test]
+    fn texture_goes_to_the_sharp_estimate_noise_does_not() {
+        let (width, height) = (24, 16);
+        let smooth = vec![vec![1.0f32; width * height]; 3];
+        // left half: within 0.2 noise levels of the smooth guide; right half: 2 levels
+        let level = 0.05f32;
+        let sharp: Vec<Vec<f32>> = (0..3)
+            .map(|c| {
+                (0..width * height)
+                    .map(|i| {
+                        let (x, y) = (i % width, i / width);
+                        let sign = if (x + y + c) % 2 == 0 { 1.0 } else { -1.0 };
+                        1.0 + sign * level * if x < width / 2 { 0.2 } else { 2.0 }
+                    })
+                    .collect()
+            })
+            .collect();
+        let sigma_i = 2.1;
+        let inv = vec![1.0 / (sigma_i * level); width * height];
+        let mut guide = padded(&smooth, width, height);
+        let border_before = guide[0].data[0];
+        keep_detail(&mut guide, &padded(&sharp, width, height), &inv, sigma_i);
+        for y in 0..height {
+            for (x, want) in [(2, 1.0), (width - 3, sharp[1][y * width + width - 3])] {
+                let got = guide[1].data[guide[1].at(x, y)];
+                assert_eq!(got, want, "({x}, {y})");
+            }
+        }
+        assert_eq!(guide[0].data[0], border_before);
+    }
+}
