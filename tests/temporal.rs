@@ -110,9 +110,9 @@ fn a_still_shot_flickers_less_and_scores_higher() {
     let (p2, f2) = scores("static", &t2);
     let (p4, f4) = scores("static", &t4);
     eprintln!("spatial {ps:.2?} flicker {fs:.2}; --temporal 2 {p2:.2?} flicker {f2:.2}; --temporal 4 {p4:.2?} flicker {f4:.2}");
-    // measured against the 32768-spp reference: spatial 33.79 dB, flicker 3.48;
-    // --temporal 2 34.86 dB, every frame +0.61 dB or more, flicker 1.79 (0.51x);
-    // --temporal 4 35.11 dB, every frame +1.02 dB or more, flicker 1.31. Against the
+    // measured against the 32768-spp reference: spatial 33.79 dB, flicker 3.47;
+    // --temporal 2 34.87 dB, every frame +0.61 dB or more, flicker 1.76 (0.51x);
+    // --temporal 4 35.12 dB, every frame +1.02 dB or more, flicker 1.29. Against the
     // first, 2048-spp reference (its own error 37.5 dB) the same outputs scored 32.32,
     // 33.06 and 33.22 dB, and each frame's gain looked 0.2-0.6 dB smaller
     assert!(f2 < 0.55 * fs, "flicker {f2:.2} against {fs:.2} alone");
@@ -135,8 +135,8 @@ fn a_moving_shot_keeps_its_quality() {
     let spatial = tmp.path().join("s");
     denoise("pan", &spatial, &[]);
     let (ps, _) = scores("pan", &spatial);
-    // measured against the 8192-spp references: every frame gains, +0.10 dB or more at
-    // --temporal 2 and +0.04 dB or more at 4 (means 33.12 -> 33.52 and 33.52 dB). The
+    // measured against the 8192-spp references: every frame gains, +0.11 dB or more at
+    // --temporal 2 and +0.04 dB or more at 4 (means 33.13 -> 33.52 and 33.52 dB). The
     // neighbours are moved onto the frame, and what still differs is rejected, not
     // smeared; where the lamp moved, the wall beside it is lit a little differently in
     // each frame, which only a region's mismatch shows: without the block penalty
@@ -169,8 +169,8 @@ fn a_still_blender_shot_gains_a_decibel_on_every_frame() {
         let (ps, fs) = scores("still", &spatial);
         let (pt, ft) = scores("still", &temporal);
         eprintln!("--aux {aux}: spatial {ps:.2?} flicker {fs:.2}; --temporal {n} {pt:.2?} flicker {ft:.2}");
-        // measured at --temporal 3: without passes +1.17 dB or more on every frame, flicker
-        // 7.21 -> 3.09; with them (accumulated too) +2.34 dB or more, 5.89 -> 1.95 (OIDN's
+        // measured at --temporal 3: without passes +1.21 dB or more on every frame, flicker
+        // 7.14 -> 3.06; with them (accumulated too) +2.34 dB or more, 5.89 -> 1.95 (OIDN's
         // flicker 8.12 without passes, 5.86 with them)
         for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pt)) {
             assert!(

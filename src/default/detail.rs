@@ -19,7 +19,7 @@ pub(crate) const DETAIL_RADIUS: usize = 3;
 /// fixtures, Mitsuba's box filter and Cycles' Blackman-Harris alike).
 pub(crate) const DETAIL_FROM: f32 = 0.1;
 /// See [`DETAIL_FROM`].
-pub(crate) const FULL_FROM: f32 = 0.2;
+pub(crate) const FULL_FROM: f32 = 0.25;
 
 /// Moves each pixel of `guide` (padded, in z) towards `sharp` (padded alike) by
 /// `t = clamp((q − DETAIL_FROM) / (FULL_FROM − DETAIL_FROM), 0, 1)`, where q is the 7×7
@@ -81,11 +81,17 @@ pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], inv_sigma: &[f
 }
 
 /// How far towards the sharp estimate a pixel moves, from the mean squared difference `m`
-/// and `1 / level` (`σ_I · ι`).
+/// and `1 / level` (`σ_I · ι`). Where that is not a number (a σ_I too large for f32 makes
+/// ι 0 and σ_I infinite), the guide stays.
 #[inline(always)]
 fn share(m: f32, inv_level: f32) -> f32 {
     let q = m * inv_level * inv_level;
-    ((q - DETAIL_FROM) / (FULL_FROM - DETAIL_FROM)).clamp(0.0, 1.0)
+    let t = (q - DETAIL_FROM) / (FULL_FROM - DETAIL_FROM);
+    if t > 0.0 {
+        t.min(1.0)
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]
@@ -131,11 +137,13 @@ mod tests {
                 let i = y * width + x;
                 let level = 1.0 / (f64::from(sigma_i) * f64::from(inv[i]));
                 let q = sum / count / (level * level);
-                let t = ((q - 0.1) / 0.1).clamp(0.0, 1.0);
-                match t {
-                    t if t == 0.0 => low += 1,
-                    t if t == 1.0 => high += 1,
-                    _ => between += 1,
+                let t = ((q - 0.1) / 0.15).clamp(0.0, 1.0);
+                if t == 0.0 {
+                    low += 1;
+                } else if t == 1.0 {
+                    high += 1;
+                } else {
+                    between += 1;
                 }
                 for c in 0..3 {
                     let want = f64::from(g[c][i]) + t * (f64::from(s[c][i]) - f64::from(g[c][i]));

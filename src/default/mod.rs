@@ -622,7 +622,7 @@ fn second_pass(
 /// noise level, so its result moves up to max(7, 4 + 3) = 7; the second pass reads that
 /// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window). Without
 /// render passes the guide is the first pass's result moved towards its sharp one by a
-/// 7×7 mean of their difference (3 more, [`detail::DETAIL_RADIUS`]): 14 at the defaults
+/// 7×7 mean of their difference (3 more): 14 at the defaults
 /// (with a normal pass but no albedo, 11 is the bound, and 14 still holds). With an
 /// `albedo` (that carries information, 4.4) there is no such move, and the wide pass reads
 /// the second pass's result 31 (1 + 2 + 4 + 8 + 16) further: 42 at the defaults.
