@@ -252,13 +252,15 @@ fn costs_nothing(what: &str, make: impl Fn(Guides, usize) -> Guides) {
                     .psnr
             };
             let change = psnr(&made) - psnr(&Guides::NONE);
+            eprintln!("{scene} {spp} spp: {what} {change:+.3} dB against no passes");
             assert!(change > -0.2, "{scene} {spp} spp: {what} {change:+.2} dB");
         }
     }
 }
 
 /// Normals alone (no albedo) do not guard texture: they must not cost what the looser
-/// colour term would (measured: −0.11 to +0.16 dB, against up to −0.9 dB with it).
+/// colour term would (up to −0.9 dB with it), nor what skipping the guide's detail step
+/// would (up to −0.38 dB). Measured: −0.02 to +0.12 dB.
 #[test]
 fn normals_alone_cost_nothing() {
     costs_nothing("normals alone", |guides, _| Guides {
@@ -270,8 +272,9 @@ fn normals_alone_cost_nothing() {
 
 /// An albedo that carries nothing (one value everywhere, as a broken pass or a renderer
 /// that writes a placeholder would give) must cost nothing against no passes: the looser
-/// colour term needs albedo edges to guard (measured: −0.06 to +0.12 dB; before the
-/// loosening was gated by the albedo's spread, up to −1.9 dB).
+/// colour term needs albedo edges to guard (before the loosening was gated by the
+/// albedo's spread, up to −1.9 dB), and the guide's detail step still runs. Measured:
+/// −0.02 to +0.12 dB, the same as normals alone (a constant plane adds no distance).
 #[test]
 fn a_constant_albedo_costs_nothing() {
     costs_nothing("a constant albedo", |guides, n| Guides {

@@ -168,6 +168,13 @@ impl Features {
         )
     }
 
+    /// Whether the frame has an albedo that carries information (its spread reaches the
+    /// loosening's full strength on enough pixels): then it guards texture, and the wide
+    /// pass runs.
+    pub(crate) fn carries_albedo(&self) -> bool {
+        self.albedo_carries
+    }
+
     /// How many of the planes are the albedo's (3 or 0).
     pub(crate) fn albedo_planes(&self) -> usize {
         if self.albedo_scale.is_some() {

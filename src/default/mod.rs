@@ -214,12 +214,14 @@ fn prepare_working(
     let first_guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
     let first = FIRST_PASS_WINDOW.min(p.max_window);
     let mut guide: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
-    // without render passes, the same pass's sharp result too (3.5), towards which the
-    // guide moves where texture stands above the noise; with them, the features guard
-    // the texture (a sharper guide lost up to 0.15 dB there). Not for an accumulation
+    // without an albedo that carries information (4.4), the same pass's sharp result too
+    // (3.5), towards which the guide moves where texture stands above the noise; with one,
+    // the albedo guards the texture (a sharper guide lost up to 0.15 dB there). Normals
+    // alone, or an albedo of one value, guard no texture: without the move they cost up
+    // to 0.38 dB against no passes (checker_aov 32 spp). Not for an accumulation
     // (section 5): on the still Mitsuba shot its worst frame at --temporal 4 fell from
     // +1.02 to +0.98 dB over the spatial mode
-    let mut sharp: Vec<Padded> = if features.planes.is_empty() && !accumulated {
+    let mut sharp: Vec<Padded> = if !features.carries_albedo() && !accumulated {
         (0..nc).map(|_| Padded::zeros(w, h, pad)).collect()
     } else {
         Vec::new()
@@ -622,9 +624,9 @@ fn second_pass(
 /// noise level, so its result moves up to max(7, 4 + 3) = 7; the second pass reads that
 /// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window). Without
 /// render passes the guide is the first pass's result moved towards its sharp one by a
-/// 7×7 mean of their difference (3 more): 14 at the defaults
-/// (with a normal pass but no albedo, 11 is the bound, and 14 still holds). With an
-/// `albedo` (that carries information, 4.4) there is no such move, and the wide pass reads
+/// 7×7 mean of their difference (3 more): 14 at the defaults, also with a normal pass
+/// alone or an albedo that carries no information (4.4). With an `albedo` that carries
+/// information there is no such move, and the wide pass reads
 /// the second pass's result 31 (1 + 2 + 4 + 8 + 16) further: 42 at the defaults.
 pub fn influence_radius(p: &Params, albedo: bool) -> usize {
     let noise = 3 + 1 + 3;
