@@ -285,12 +285,22 @@ fn a_constant_albedo_costs_nothing() {
 }
 
 /// With passes, as without, one bright sample changes nothing outside its neighbourhood:
-/// the passes' scales come from a rounded median, which a single sample cannot move.
+/// the passes' scales come from a rounded median, which a single sample cannot move. With
+/// normals alone (no wide pass, but the guide's detail step) the bound is the one without
+/// an albedo.
 #[test]
 fn one_bright_sample_stays_local_with_passes() {
-    let radius = awam::bench::influence_radius(&Params::DEFAULT, true);
-    for scene in ["checker_aov", "room"] {
-        let (image, guides) = frame(scene, &format!("{scene}_{:04}spp.exr", 8));
+    for (scene, albedo) in [
+        ("checker_aov", true),
+        ("room", true),
+        ("checker_aov", false),
+        ("room", false),
+    ] {
+        let radius = awam::bench::influence_radius(&Params::DEFAULT, albedo);
+        let (image, mut guides) = frame(scene, &format!("{scene}_{:04}spp.exr", 8));
+        if !albedo {
+            guides.albedo = None;
+        }
         let base = awam::denoise_guided(&image, &guides, &Params::DEFAULT).unwrap();
         let (w, h) = (image.width, image.height);
         for (x, y, v) in [(40, 30, 1e6f32), (200, 150, 1e20), (0, 0, 1e3)] {
