@@ -625,7 +625,7 @@ fn line(job: &Job, status: &Status, method: &Method) -> String {
             ));
         }
         for n in notes {
-            text.push_str(&format!("\nawam: note: {output}: {n}"));
+            text.push_str(&format!("\nawam: note: {input}: {n}"));
         }
     }
     text
