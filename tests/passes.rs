@@ -774,6 +774,66 @@ fn info_shows_groups_types_the_beauty_and_the_passes() {
     );
 }
 
+/// A group named like a pass but without its channels (an `albedo` with only `R, G`) is
+/// passed over with a note that names the input, and `awam info` marks it; the other
+/// passes are still used.
+#[test]
+fn a_pass_group_without_its_channels_is_passed_over_with_a_note() {
+    let d = tmp();
+    let src = d.path().join("partial.exr");
+    let n = W * H;
+    let mut rng = Rng(9);
+    let [nx, ny, nz] = signed_normals(n);
+    write(
+        &file(vec![(
+            None,
+            (W, H),
+            vec![
+                ("R", noisy(&mut rng, 0.5, n)),
+                ("G", noisy(&mut rng, 0.5, n)),
+                ("B", noisy(&mut rng, 0.5, n)),
+                ("albedo.R", constant(0.5, n)),
+                ("albedo.G", constant(0.5, n)),
+                ("N.X", FlatSamples::F32(nx)),
+                ("N.Y", FlatSamples::F32(ny)),
+                ("N.Z", FlatSamples::F32(nz)),
+            ],
+        )]),
+        &src,
+    );
+    let p = passes(&read(&src), &PassSpec::AUTO).unwrap();
+    assert!(p.guides.albedo.is_none());
+    assert_eq!(used(&p, PassKind::Albedo), None);
+    assert_eq!(used(&p, PassKind::Normal).as_deref(), Some("N"));
+    let want = "albedo (G, R) is named like an albedo pass but lacks its channels (R, G, B (or X, Y, Z)): denoised without it";
+    assert_eq!(p.notes, vec![want.to_string()]);
+
+    let out = d.path().join("out.exr");
+    let err = expect_code(&denoise(&src, &out, &[]), 0);
+    // the note is about the input file, and says so
+    assert!(
+        err.contains(&format!("awam: note: {}: {want}", src.display())),
+        "{err}"
+    );
+    let text = String::from_utf8_lossy(&awam(&[&"info", &src]).stdout).into_owned();
+    assert!(
+        text.contains("albedo: G float, R float  <- not used as albedo: lacks its channels")
+            && text.contains("passes (--aux auto): normal N"),
+        "{text}"
+    );
+    let json = String::from_utf8_lossy(&awam(&[&"info", &src, &"--json"]).stdout).into_owned();
+    assert!(
+        json.contains(r#""passed_over": {"albedo": "albedo"}"#),
+        "{json}"
+    );
+    // named, it is an error that says what is missing
+    let err = expect_code(&denoise(&src, &out, &[&"--albedo", &"albedo"]), 1);
+    assert!(
+        err.contains("--albedo 'albedo': albedo (G, R) lacks the channels of an albedo pass"),
+        "{err}"
+    );
+}
+
 #[test]
 fn eval_reads_the_same_layer_and_passes() {
     let d = tmp();

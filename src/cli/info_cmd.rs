@@ -36,10 +36,15 @@ fn text(path: &Path, info: &FileInfo) -> String {
             let role = if beauty {
                 "  <- beauty".to_string()
             } else {
-                info.passes
-                    .iter()
-                    .find(|(_, n)| *n == g.name)
-                    .map_or_else(String::new, |(k, _)| format!("  <- {}", k.name()))
+                let used = info.passes.iter().find(|(_, n)| *n == g.name);
+                let over = info.passed_over.iter().find(|(_, n)| *n == g.name);
+                match (used, over) {
+                    (Some((k, _)), _) => format!("  <- {}", k.name()),
+                    (None, Some((k, _))) => {
+                        format!("  <- not used as {}: lacks its channels", k.name())
+                    }
+                    (None, None) => String::new(),
+                }
             };
             let ch: Vec<String> = g.channels.iter().map(|(c, t)| format!("{c} {t}")).collect();
             let _ = writeln!(s, "    {}: {}{role}", group_name(&g.name), ch.join(", "));
@@ -119,13 +124,19 @@ fn json(path: &Path, info: &FileInfo) -> String {
         .iter()
         .map(|(k, g)| format!("{}: {}", json_str(k.name()), json_str(g)))
         .collect();
+    let passed_over: Vec<String> = info
+        .passed_over
+        .iter()
+        .map(|(k, g)| format!("{}: {}", json_str(k.name()), json_str(g)))
+        .collect();
     format!(
-        "{{\"file\": {}, \"format\": {}, \"parts\": [{}], \"groups\": [{}], \"beauty\": {beauty}, \"beauty_error\": {error}, \"passes\": {{{}}}}}",
+        "{{\"file\": {}, \"format\": {}, \"parts\": [{}], \"groups\": [{}], \"beauty\": {beauty}, \"beauty_error\": {error}, \"passes\": {{{}}}, \"passed_over\": {{{}}}}}",
         json_str(&path.display().to_string()),
         json_str(info.format.name()),
         parts.join(", "),
         groups.join(", "),
-        passes.join(", ")
+        passes.join(", "),
+        passed_over.join(", ")
     )
 }
 

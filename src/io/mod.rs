@@ -399,6 +399,9 @@ pub struct FileInfo {
     /// The passes [`PassSource::Auto`] would read, with their group names (a channel's full
     /// name for one channel of a larger group, as a bare `Z`).
     pub passes: Vec<(PassKind, String)>,
+    /// Groups named like a pass that [`PassSource::Auto`] finds no other group for, passed
+    /// over because they lack its channels, with their group names.
+    pub passed_over: Vec<(PassKind, String)>,
 }
 
 /// What `path` holds: its parts, channel groups with their sample types, the beauty
@@ -430,6 +433,7 @@ pub fn info(path: &Path, layer: Option<&str>) -> Result<FileInfo> {
                     .map(|_| String::new())
                     .map_err(|e| e.to_string()),
                 passes: Vec::new(),
+                passed_over: Vec::new(),
             })
         }
         Format::Exr => {
@@ -437,14 +441,17 @@ pub fn info(path: &Path, layer: Option<&str>) -> Result<FileInfo> {
             let views = exr::part_views(&meta);
             let groups = layers::groups(&views);
             let beauty = layers::beauty(&views, &groups, layer);
-            let passes = PassKind::ALL
-                .iter()
-                .filter_map(|&k| {
-                    let b = beauty.as_ref().ok().map(|b| b.group);
-                    passes::auto_group(k, &views, &groups, b)
-                        .map(|g| (k, passes::label(k, &groups[g], &views)))
-                })
-                .collect();
+            let b = beauty.as_ref().ok().map(|b| b.group);
+            let mut passes = Vec::new();
+            let mut passed_over = Vec::new();
+            for k in PassKind::ALL {
+                match passes::auto_group(k, &views, &groups, b) {
+                    Some(g) => passes.push((k, passes::label(k, &groups[g], &views))),
+                    None => passed_over.extend(
+                        passes::auto_unusable(k, &groups, b).map(|g| (k, groups[g].name.clone())),
+                    ),
+                }
+            }
             let parts = meta
                 .headers
                 .iter()
@@ -489,6 +496,7 @@ pub fn info(path: &Path, layer: Option<&str>) -> Result<FileInfo> {
                     .map(|b| groups[b.group].name.clone())
                     .map_err(|e| e.to_string()),
                 passes,
+                passed_over,
             })
         }
     }

@@ -9,7 +9,8 @@
 //! named by the user, or a file. A group's channels are read as `R, G, B`, `X, Y, Z` or
 //! their lower-case forms (normals try `X, Y, Z` first); depth is a group's one channel, or
 //! its `Z`. A pass named explicitly that is not there is an error listing the file's groups;
-//! a pass of another size than the beauty's is an error.
+//! a pass of another size than the beauty's is an error. A group [`PassSource::Auto`] passes
+//! over because it lacks the channels its name promises is reported in [`Passes::notes`].
 //!
 //! Normals may be in any space and of any length; a zero vector means "no surface". A
 //! normal pass stored in [0, 1] (appleseed writes n·0.5 + 0.5) is recognised when no
@@ -120,6 +121,14 @@ impl PassKind {
     }
 
     /// `R, G, B` / `X, Y, Z` / `one channel (Z)`: what a group needs, for messages.
+    /// The article before [`PassKind::name`] ("an albedo", "a normal").
+    fn article(self) -> &'static str {
+        match self {
+            PassKind::Albedo => "an",
+            PassKind::Normal | PassKind::Depth | PassKind::Motion => "a",
+        }
+    }
+
     fn wants(self) -> &'static str {
         match self {
             PassKind::Albedo => "R, G, B (or X, Y, Z)",
@@ -261,9 +270,15 @@ pub fn read_passes(decoded: &Decoded, spec: &PassSpec, limits: &Limits) -> Resul
         let raw = match spec.source(kind) {
             PassSource::Off => None,
             PassSource::Auto => match &decoded.source {
-                Source::Exr(s) => auto_group(kind, &s.parts, &s.groups, Some(s.beauty))
-                    .map(|g| from_group(kind, &s.file, &s.groups[g], None))
-                    .transpose()?,
+                Source::Exr(s) => match auto_group(kind, &s.parts, &s.groups, Some(s.beauty)) {
+                    Some(g) => Some(from_group(kind, &s.file, &s.groups[g], None)?),
+                    None => {
+                        if let Some(g) = auto_unusable(kind, &s.groups, Some(s.beauty)) {
+                            out.notes.push(unusable_note(kind, &s.groups[g]));
+                        }
+                        None
+                    }
+                },
                 Source::Png { .. } => None,
             },
             PassSource::Group(q) => match &decoded.source {
@@ -342,6 +357,28 @@ pub fn auto_group(
     None
 }
 
+/// When [`auto_group`] finds nothing for `kind`: the first group (other than the beauty)
+/// named as that pass is but without the channels it needs (an `albedo` with only `R, G`),
+/// so that the user hears why it was passed over.
+pub fn auto_unusable(kind: PassKind, groups: &[Group], beauty: Option<usize>) -> Option<usize> {
+    kind.names().iter().find_map(|name| {
+        layers::matching(groups, name)
+            .into_iter()
+            .find(|&g| Some(g) != beauty && kind.channels(&groups[g]).is_none())
+    })
+}
+
+/// The note for a group [`auto_unusable`] found.
+fn unusable_note(kind: PassKind, group: &Group) -> String {
+    format!(
+        "{} is named like {} {} pass but lacks its channels ({}): denoised without it",
+        group.describe(),
+        kind.article(),
+        kind.name(),
+        kind.wants()
+    )
+}
+
 /// The name a pass read from `group` is found by: the group's ([`Group::name`]), or for one
 /// channel of a larger group (a bare `Z` beside `R, G, B`) that channel's full name.
 pub fn label(kind: PassKind, group: &Group, parts: &[PartView]) -> String {
@@ -394,13 +431,14 @@ fn named_group(
         .collect();
     if usable.is_empty() {
         return Err(Error::Mismatch(format!(
-            "--{} '{query}': {} has not the channels of a {} pass ({})",
+            "--{} '{query}': {} lacks the channels of {} {} pass ({})",
             kind.name(),
             found
                 .iter()
                 .map(|&g| groups[g].describe())
                 .collect::<Vec<_>>()
                 .join(", "),
+            kind.article(),
             kind.name(),
             kind.wants()
         )));
@@ -441,8 +479,9 @@ fn from_group(
 ) -> Result<Raw> {
     let idx = kind.channels(group).ok_or_else(|| {
         Error::Mismatch(format!(
-            "{} has not the channels of a {} pass ({})",
+            "{} lacks the channels of {} {} pass ({})",
             group.describe(),
+            kind.article(),
             kind.name(),
             kind.wants()
         ))
