@@ -120,7 +120,6 @@ impl PassKind {
         }
     }
 
-    /// `R, G, B` / `X, Y, Z` / `one channel (Z)`: what a group needs, for messages.
     /// The article before [`PassKind::name`] ("an albedo", "a normal").
     fn article(self) -> &'static str {
         match self {
@@ -129,6 +128,7 @@ impl PassKind {
         }
     }
 
+    /// `R, G, B` / `X, Y, Z` / `one channel (Z)`: what a group needs, for messages.
     fn wants(self) -> &'static str {
         match self {
             PassKind::Albedo => "R, G, B (or X, Y, Z)",
@@ -358,7 +358,7 @@ pub fn auto_group(
 }
 
 /// When [`auto_group`] finds nothing for `kind`: the first group (other than the beauty)
-/// named as that pass is but without the channels it needs (an `albedo` with only `R, G`),
+/// named like that pass but without the channels it needs (an `albedo` with only `R, G`),
 /// so that the user hears why it was passed over.
 pub fn auto_unusable(kind: PassKind, groups: &[Group], beauty: Option<usize>) -> Option<usize> {
     kind.names().iter().find_map(|name| {
@@ -370,8 +370,14 @@ pub fn auto_unusable(kind: PassKind, groups: &[Group], beauty: Option<usize>) ->
 
 /// The note for a group [`auto_unusable`] found.
 fn unusable_note(kind: PassKind, group: &Group) -> String {
+    // depth is only reported, never used by the filter
+    let outcome = if kind == PassKind::Depth {
+        "not read"
+    } else {
+        "denoised without it"
+    };
     format!(
-        "{} is named like {} {} pass but lacks its channels ({}): denoised without it",
+        "{} is named like {} {} pass but lacks its channels ({}): {outcome}",
         group.describe(),
         kind.article(),
         kind.name(),
