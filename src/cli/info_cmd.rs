@@ -119,25 +119,24 @@ fn json(path: &Path, info: &FileInfo) -> String {
         Ok(b) => (json_str(b), "null".to_string()),
         Err(e) => ("null".to_string(), json_str(e)),
     };
-    let passes: Vec<String> = info
-        .passes
-        .iter()
-        .map(|(k, g)| format!("{}: {}", json_str(k.name()), json_str(g)))
-        .collect();
-    let passed_over: Vec<String> = info
-        .passed_over
-        .iter()
-        .map(|(k, g)| format!("{}: {}", json_str(k.name()), json_str(g)))
-        .collect();
     format!(
-        "{{\"file\": {}, \"format\": {}, \"parts\": [{}], \"groups\": [{}], \"beauty\": {beauty}, \"beauty_error\": {error}, \"passes\": {{{}}}, \"passed_over\": {{{}}}}}",
+        "{{\"file\": {}, \"format\": {}, \"parts\": [{}], \"groups\": [{}], \"beauty\": {beauty}, \"beauty_error\": {error}, \"passes\": {}, \"passed_over\": {}}}",
         json_str(&path.display().to_string()),
         json_str(info.format.name()),
         parts.join(", "),
         groups.join(", "),
-        passes.join(", "),
-        passed_over.join(", ")
+        by_kind(&info.passes),
+        by_kind(&info.passed_over)
     )
+}
+
+/// A JSON object of pass kind → group name: `{"albedo": "albedo", "normal": "N"}`.
+fn by_kind(list: &[(crate::io::PassKind, String)]) -> String {
+    let entries: Vec<String> = list
+        .iter()
+        .map(|(k, g)| format!("{}: {}", json_str(k.name()), json_str(g)))
+        .collect();
+    format!("{{{}}}", entries.join(", "))
 }
 
 pub(super) fn run(args: &InfoArgs) -> anyhow::Result<ExitCode> {
