@@ -135,13 +135,14 @@ fn guided(c: &mut Criterion) {
         motion: None,
     };
     // the wide pass alone (docs/algorithm.md 4.4), on the frame's colour, guarded by the
-    // passes with the factors the default preset gives them in effect: 1 / 0.02 on the
-    // albedo, 1 / 0.1 on the unit normals (Mitsuba's are unit already)
+    // passes with the factors the default preset gives them in effect for an RGB beauty:
+    // 1 / 0.6 on the albedo, 1 / 0.1 on the unit normals (Mitsuba's are unit already); the
+    // division by the albedo before it and the product after are not in this bench
     let guard_planes: Vec<(&[f32], f32)> = guides
         .albedo
         .iter()
         .flatten()
-        .map(|p| (&p[..], 50.0))
+        .map(|p| (&p[..], 1.0 / 0.6))
         .chain(guides.normal.iter().flatten().map(|p| (&p[..], 10.0)))
         .collect();
     let mut g = c.benchmark_group("guided");

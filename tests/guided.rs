@@ -53,6 +53,14 @@ fn group(map: &HashMap<String, Vec<f32>>, group: &str, names: [&str; 3]) -> Vec<
 
 /// A fixture frame: the beauty and its passes, read by the names the renderer writes.
 fn frame(scene: &str, name: &str) -> (Image, Guides) {
+    if scene == "room_hd" {
+        // the exr crate's flat-layer reader returns this file's one part without its
+        // channels (half and float ones mixed); awam's reader finds the same Blender names
+        let limits = awam::io::Limits::new(awam::io::DEFAULT_MAX_PIXELS, u64::MAX);
+        let decoded = awam::io::read_with(&fixture(scene, name), &limits).unwrap();
+        let passes = awam::io::read_passes(&decoded, &awam::io::PassSpec::AUTO, &limits).unwrap();
+        return (decoded.image, passes.guides);
+    }
     let (w, h, map) = channels(scene, name);
     let (beauty, albedo, normal) = match scene {
         "checker_aov" => ("", "albedo", "sh_normal"),
@@ -78,24 +86,45 @@ fn frame(scene: &str, name: &str) -> (Image, Guides) {
     (image, guides)
 }
 
-/// Intel OIDN 2 (`hdr` filter, no passes) on the same frames, PSNR dB, as the team's
-/// peers script measured it (README "Render passes"), per scene at 2–32 spp.
-const OIDN_NO_PASSES: [(&str, [f64; 5]); 2] = [
-    ("checker_aov", [29.48, 31.33, 33.20, 35.06, 37.03]),
-    ("room", [28.29, 30.25, 31.91, 33.66, 35.54]),
+/// Intel OIDN 2 (`hdr` filter) on the same frames, PSNR dB, as the team's peers script
+/// measured it (README "Render passes"), per scene at 2–32 spp: without passes, with the
+/// same albedo and normal, and the first sample count from which awam with passes must be
+/// ahead of OIDN without them.
+const OIDN: [(&str, [f64; 5], [f64; 5], u32); 3] = [
+    (
+        "checker_aov",
+        [29.48, 31.33, 33.20, 35.06, 37.03],
+        [32.28, 33.85, 35.78, 37.56, 39.41],
+        2,
+    ),
+    (
+        "room",
+        [28.29, 30.25, 31.91, 33.66, 35.54],
+        [30.54, 32.98, 35.46, 37.75, 39.74],
+        2,
+    ),
+    (
+        "room_hd",
+        [34.08, 36.05, 37.92, 39.52, 41.17],
+        [35.54, 38.04, 40.16, 41.99, 43.42],
+        4,
+    ),
 ];
 
 /// The measured table: PSNR of the default preset with and without the passes, in every
-/// cell of both fixtures (`cargo test --test guided -- --nocapture` prints it). Passes must
-/// gain at least 1.9 dB in every cell (measured: at least +2.68 dB, room 2 spp), and with
-/// them awam must be ahead of OIDN without passes (measured: by 0.94 dB or more, room 2
-/// spp).
+/// cell of the three fixtures with passes (`cargo test --test guided -- --nocapture`
+/// prints it). Passes must gain at least 1.9 dB in every cell (measured: at least +2.99
+/// dB, room 2 spp); with them awam must be ahead of OIDN without passes (measured: by 1.26
+/// dB or more, room 2 spp; on the 960×540 room from 4 spp, by 0.49 dB or more), and at
+/// 8–32 spp within 1 dB of OIDN given the same passes (measured: 0.89 dB behind at most,
+/// the 960×540 room at 8 spp; 1.12–1.18 dB on the room before the wide pass divided by the
+/// albedo).
 #[test]
-fn passes_gain_in_every_cell_of_both_fixtures() {
+fn passes_gain_in_every_cell_of_the_fixtures_with_passes() {
     let mut worst = f64::INFINITY;
-    for (scene, oidn) in OIDN_NO_PASSES {
+    for (scene, oidn, oidn_passes, ahead_from) in OIDN {
         let (reference, _) = frame(scene, &format!("{scene}_ref.exr"));
-        for (spp, oidn) in [2, 4, 8, 16, 32].into_iter().zip(oidn) {
+        for (k, spp) in [2, 4, 8, 16, 32].into_iter().enumerate() {
             let (image, guides) = frame(scene, &format!("{scene}_{spp:04}spp.exr"));
             let psnr = |g: &Guides| {
                 let out = awam::denoise_guided(&image, g, &Params::DEFAULT).unwrap();
@@ -105,11 +134,23 @@ fn passes_gain_in_every_cell_of_both_fixtures() {
             };
             let (plain, with) = (psnr(&Guides::NONE), psnr(&guides));
             let gain = with - plain;
-            println!("{scene} {spp:2} spp: {plain:.2} dB without passes, {with:.2} dB with ({gain:+.2} dB)");
-            assert!(
-                with > oidn + 0.1,
-                "{scene} {spp} spp: {with:.2} dB with passes, OIDN without them {oidn:.2} dB"
+            let (oidn, oidn_passes) = (oidn[k], oidn_passes[k]);
+            println!(
+                "{scene} {spp:2} spp: {plain:.2} dB without passes, {with:.2} dB with \
+                 ({gain:+.2} dB); OIDN {oidn:.2} without, {oidn_passes:.2} with"
             );
+            if spp >= ahead_from {
+                assert!(
+                    with > oidn + 0.1,
+                    "{scene} {spp} spp: {with:.2} dB with passes, OIDN without them {oidn:.2} dB"
+                );
+            }
+            if spp >= 8 {
+                assert!(
+                    with > oidn_passes - 1.0,
+                    "{scene} {spp} spp: {with:.2} dB with passes, OIDN with them {oidn_passes:.2} dB"
+                );
+            }
             worst = worst.min(gain);
         }
     }

@@ -224,11 +224,12 @@ fn a_blender_shot_follows_its_motion_vectors() {
     let (pv, _) = scores("room", &vectors);
     let (pm, _) = scores("room", &searched);
     eprintln!("spatial {ps:.2?}; along vectors {pv:.2?}; searched {pm:.2?}");
-    // measured: +0.72 dB or more over the spatial mode per frame (mean 32.04 -> 33.25),
-    // the motion search's mean 32.30
+    // measured: +0.35 dB or more over the spatial mode per frame (the last one, with two
+    // neighbours), mean 32.75 -> 33.96, the motion search's mean 33.13; before the wide
+    // pass divided by the albedo (docs/algorithm.md 4.4) +0.42 or more, 32.37 -> 33.60
     for (f, (a, b)) in FRAMES.zip(ps.iter().zip(&pv)) {
         assert!(
-            *b > a + 0.4,
+            *b > a + 0.25,
             "frame {f}: {b:.2} dB along vectors against {a:.2} alone"
         );
     }

@@ -9,7 +9,9 @@
 
 use super::pass::Regression;
 use super::planes::Padded;
-use super::wide::{Guard, ALBEDO_TOLERANCE, NORMAL_TOLERANCE};
+use super::wide::{
+    Demodulation, Guard, Wide, ALBEDO_TOLERANCE, DEMODULATED_ALBEDO_TOLERANCE, NORMAL_TOLERANCE,
+};
 use crate::guides::Guides;
 use rayon::prelude::*;
 
@@ -147,25 +149,39 @@ impl Features {
         }
     }
 
-    /// The guards of the wide pass (4.4): every feature plane with the factor that takes
-    /// its distance to the wide pass's units; none (no wide pass) unless the frame has an
-    /// albedo that carries information.
-    pub(crate) fn wide_guards(&self) -> Option<Vec<Guard<'_>>> {
+    /// What the wide pass (4.4) reads of the passes for a beauty of `channels` colour
+    /// channels: every feature plane as a guard, with the factor that takes its distance to
+    /// the wide pass's units, and for an RGB beauty the filtered albedo its values are
+    /// divided by; none (no wide pass) unless the frame has an albedo that carries
+    /// information.
+    pub(crate) fn wide(&self, channels: usize) -> Option<Wide<'_>> {
         let scale = self.albedo_scale.filter(|_| self.albedo_carries)?;
-        Some(
-            self.planes
-                .iter()
-                .enumerate()
-                .map(|(k, plane)| Guard {
-                    plane,
-                    inv_tolerance: if k < 3 {
-                        scale / ALBEDO_TOLERANCE
-                    } else {
-                        NORMAL_SCALE / NORMAL_TOLERANCE
-                    },
-                })
-                .collect(),
-        )
+        // the regression's reading point is the filtered albedo, made for an RGB beauty
+        let demodulate = (channels == 3 && self.target.len() == 3).then(|| Demodulation {
+            albedo: &self.target[..],
+            scale,
+        });
+        // a demodulated frame has its texture divided out: the albedo need only keep
+        // materials apart
+        let albedo_tolerance = if demodulate.is_some() {
+            DEMODULATED_ALBEDO_TOLERANCE
+        } else {
+            ALBEDO_TOLERANCE
+        };
+        let guards = self
+            .planes
+            .iter()
+            .enumerate()
+            .map(|(k, plane)| Guard {
+                plane,
+                inv_tolerance: if k < 3 {
+                    scale / albedo_tolerance
+                } else {
+                    NORMAL_SCALE / NORMAL_TOLERANCE
+                },
+            })
+            .collect();
+        Some(Wide { guards, demodulate })
     }
 
     /// Whether the frame has an albedo that carries information (its spread reaches the

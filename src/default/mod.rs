@@ -593,19 +593,30 @@ fn second_pass(
         merged = temporal::merged_guide(&centre.guide, &others, &centre.inv_sigma);
         &merged[..]
     };
-    match centre.features.wide_guards() {
+    match centre.features.wide(nc) {
         None => pass::run(&second_pass, guide, windows, p, outputs, |u| {
             space.to_output(u)
         })?,
-        Some(guards) => {
-            // 4.4: the wide pass on the linear working values, then back to the input's
+        Some(wide) => {
+            // 4.4: the wide pass on the linear working values (divided by the albedo, for
+            // an RGB beauty), then back to the input's
             pass::run(&second_pass, guide, windows, p, outputs, |u| {
                 space.to_linear(u)
             })?;
-            wide::wide_pass(&mut out, w, h, &guards);
-            out.par_iter_mut()
-                .flatten()
-                .for_each(|v| *v = space.linear_to_output(*v));
+            if let Some(d) = &wide.demodulate {
+                d.divide(&mut out);
+            }
+            wide::wide_pass(&mut out, w, h, &wide.guards);
+            let d = wide.demodulate;
+            for (c, plane) in out.iter_mut().enumerate() {
+                plane.par_iter_mut().enumerate().for_each(|(i, v)| {
+                    let linear = match &d {
+                        Some(d) => *v * d.divisor(c, i),
+                        None => *v,
+                    };
+                    *v = space.linear_to_output(linear);
+                });
+            }
         }
     }
     let firefly_mask = centre.firefly_mask.clone();

@@ -4,8 +4,10 @@
 //! taps lie `2^level` pixels apart, weighted by how well a tap matches the centre in colour
 //! (relative to the centre's level, in z), in albedo and in normal. The render passes are
 //! what guards the edges: a flat wall, whose albedo and normal do not change, is averaged
-//! over 63×63 pixels, which removes the low-frequency grain a 9×9 window leaves; a texel
-//! or a change of surface stops it.
+//! over 63×63 pixels, which removes the low-frequency grain a 9×9 window leaves; another
+//! material or a change of surface stops it. An RGB beauty is divided by its filtered
+//! albedo first and multiplied back after ([`Demodulation`]): the iterations average the
+//! light, and a texture that varies smoothly no longer stops them.
 
 use super::pass::{exp_neg, wide_row_on};
 use super::planes::Padded;
@@ -24,9 +26,19 @@ const TAPS: [f32; 3] = [0.25, 0.5, 0.25];
 pub(crate) const COLOUR_TOLERANCE: f32 = 0.2;
 /// See [`COLOUR_TOLERANCE`]; z is about 1 at the frame's median level.
 pub(crate) const COLOUR_FLOOR: f32 = 0.02;
-/// A tap's albedo distance (L1 over the three channels, in reflectance) is divided by this:
-/// strict, since it is what keeps texels apart.
+/// A tap's albedo distance (L1 over the three channels, in reflectance) is divided by this
+/// where the values are not demodulated (a beauty that is not RGB): strict, since it is
+/// what keeps texels apart.
 pub(crate) const ALBEDO_TOLERANCE: f32 = 0.02;
+/// ... and by this where they are: the texture is divided out, and the albedo need only
+/// keep materials apart. 0.4 and 1.0 score within 0.1 dB of it at 2–16 spp on the three
+/// fixtures with passes; with a floor of 0.02, 0.1 and 0.02 score up to 0.4 and 1.0 dB
+/// below 0.4 (docs/algorithm.md 4.4).
+pub(crate) const DEMODULATED_ALBEDO_TOLERANCE: f32 = 0.6;
+/// The values of an RGB beauty are divided by the filtered albedo plus this (reflectance)
+/// before the wide pass and multiplied by it after: 0.01 scores up to 0.13 dB lower, 0.02
+/// up to 0.3.
+pub(crate) const DEMODULATION_FLOOR: f32 = 0.005;
 /// A tap's normal distance (L1 of unit vectors) is divided by this.
 pub(crate) const NORMAL_TOLERANCE: f32 = 0.1;
 
@@ -34,6 +46,40 @@ pub(crate) const NORMAL_TOLERANCE: f32 = 0.1;
 pub(crate) struct Guard<'a> {
     pub(crate) plane: &'a Padded,
     pub(crate) inv_tolerance: f32,
+}
+
+/// What the wide pass reads of the render passes.
+pub(crate) struct Wide<'a> {
+    pub(crate) guards: Vec<Guard<'a>>,
+    /// The albedo the values are divided by, if they are.
+    pub(crate) demodulate: Option<Demodulation<'a>>,
+}
+
+/// The albedo the values are divided by (each colour channel by its own channel, plus
+/// [`DEMODULATION_FLOOR`]) before the wide pass and multiplied by after it: planes
+/// (unpadded) that hold it divided by `scale`.
+#[derive(Clone, Copy)]
+pub(crate) struct Demodulation<'a> {
+    pub(crate) albedo: &'a [Vec<f32>],
+    pub(crate) scale: f32,
+}
+
+impl Demodulation<'_> {
+    /// What channel `c`'s sample `i` is divided by.
+    #[inline(always)]
+    pub(crate) fn divisor(&self, c: usize, i: usize) -> f32 {
+        (self.albedo[c][i] * self.scale).max(0.0) + DEMODULATION_FLOOR
+    }
+
+    /// Divides every plane of `values` by its albedo channel, in place.
+    pub(crate) fn divide(&self, values: &mut [Vec<f32>]) {
+        for (c, plane) in values.iter_mut().enumerate() {
+            plane
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(i, v)| *v /= self.divisor(c, i));
+        }
+    }
 }
 
 /// The wide pass over `values` (linear working values, one plane per colour channel,
