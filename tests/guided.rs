@@ -54,8 +54,8 @@ fn group(map: &HashMap<String, Vec<f32>>, group: &str, names: [&str; 3]) -> Vec<
 /// A fixture frame: the beauty and its passes, read by the names the renderer writes.
 fn frame(scene: &str, name: &str) -> (Image, Guides) {
     if scene == "room_hd" {
-        // the exr crate's flat-layer reader returns this file's one part without its
-        // channels (half and float ones mixed); awam's reader finds the same Blender names
+        // the exr crate's flat-layer reader returns this file's one part without any
+        // channels (cause not found); awam's reader finds the same Blender names in it
         let limits = awam::io::Limits::new(awam::io::DEFAULT_MAX_PIXELS, u64::MAX);
         let decoded = awam::io::read_with(&fixture(scene, name), &limits).unwrap();
         let passes = awam::io::read_passes(&decoded, &awam::io::PassSpec::AUTO, &limits).unwrap();
