@@ -112,11 +112,13 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
             guards: &guard_planes,
             inv_tolerance: &inv_tolerance,
         };
-        next.rows_inside_mut(height)
-            .enumerate()
-            .for_each(|(y, out)| {
-                wide_row_on(isa, &level, y, out);
-                repeat_sides(out, nc, width);
+        strided_tasks(next.rows_inside_mut(height).collect(), level.step)
+            .into_par_iter()
+            .for_each(|task| {
+                for (y, out) in task {
+                    wide_row_on(isa, &level, y, out);
+                    repeat_sides(out, nc, width);
+                }
             });
         next.repeat_end_rows(height);
         std::mem::swap(&mut current, &mut next);
@@ -127,6 +129,33 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
             .enumerate()
             .for_each(|(y, o)| o.copy_from_slice(&current.row(c, y as isize)[BORDER..][..width]));
     }
+}
+
+/// Rows one task of [`strided_tasks`] filters.
+const TASK_ROWS: usize = 16;
+
+/// The rows of an iteration whose taps lie `step` apart, numbered, in tasks of up to
+/// [`TASK_ROWS`] rows `step` apart (y, y + step, y + 2·step, ...): row y + step reads two
+/// of the three rows row y read (y and y + step), which are then still in the cache. Taken
+/// in raster order, a row is read again only `step` rows later, and at the widest steps a
+/// frame's rows of values and guards do not stay in the cache that long. Each row's
+/// arithmetic is the same in either order.
+fn strided_tasks<T>(rows: Vec<T>, step: usize) -> Vec<Vec<(usize, T)>> {
+    let height = rows.len();
+    let mut rows: Vec<Option<T>> = rows.into_iter().map(Some).collect();
+    let mut tasks = Vec::with_capacity(height.div_ceil(TASK_ROWS) + step);
+    for first in 0..step.min(height) {
+        let ys: Vec<usize> = (first..height).step_by(step).collect();
+        for chunk in ys.chunks(TASK_ROWS) {
+            tasks.push(
+                chunk
+                    .iter()
+                    .map(|&y| (y, rows[y].take().expect("each row is in one task")))
+                    .collect(),
+            );
+        }
+    }
+    tasks
 }
 
 /// The rows of an unpadded plane `width` wide.
@@ -422,6 +451,27 @@ mod tests {
                 wide_pass_on(isa, &mut got, w, h, &guards);
                 got
             });
+        }
+    }
+
+    #[test]
+    fn strided_tasks_hold_every_row_once_in_steps() {
+        for (height, step) in [(0, 1), (1, 16), (5, 1), (37, 4), (100, 16), (7, 16)] {
+            let tasks = strided_tasks((0..height).collect(), step);
+            let mut seen: Vec<usize> = tasks
+                .iter()
+                .flatten()
+                .map(|&(y, v)| {
+                    assert_eq!(y, v);
+                    y
+                })
+                .collect();
+            seen.sort_unstable();
+            assert_eq!(seen, (0..height).collect::<Vec<_>>());
+            for task in &tasks {
+                assert!(!task.is_empty() && task.len() <= TASK_ROWS);
+                assert!(task.windows(2).all(|w| w[1].0 == w[0].0 + step));
+            }
         }
     }
 
