@@ -270,13 +270,12 @@ const NOISE_STEPS: f32 = 256.0;
 /// The median noise level of a frame, in z units, from the passes' `1 / (σ_I · level)`,
 /// rounded to a multiple of 1/[`NOISE_STEPS`].
 pub(crate) fn median_noise(inv_sigma: &[f32], sigma_i: f32) -> f32 {
-    let mut levels: Vec<f32> = inv_sigma.par_iter().map(|v| 1.0 / (v * sigma_i)).collect();
+    let levels: Vec<f32> = inv_sigma.par_iter().map(|v| 1.0 / (v * sigma_i)).collect();
     if levels.is_empty() {
         return 0.0;
     }
-    let mid = levels.len() / 2;
-    let (_, m, _) = levels.select_nth_unstable_by(mid, f32::total_cmp);
-    (*m * NOISE_STEPS).round() / NOISE_STEPS
+    let m = super::sort::nth_smallest(&levels, levels.len() / 2);
+    (m * NOISE_STEPS).round() / NOISE_STEPS
 }
 
 /// With an albedo, σ_I is multiplied by `1 + LOOSEN_SLOPE · (noise − LOOSEN_START)`, held to

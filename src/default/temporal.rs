@@ -573,10 +573,7 @@ pub(crate) fn block_penalty(mismatch: &[f32], width: usize, height: usize) -> Ve
         mean.chunks_exact_mut(width).collect(),
         |v| v,
     );
-    // the median: tmp is free again
-    tmp.copy_from_slice(&mean);
-    let at = tmp.len() / 2;
-    let median = *tmp.select_nth_unstable_by(at, f32::total_cmp).1;
+    let median = super::sort::nth_smallest(&mean, mean.len() / 2);
     let level = MISMATCH_OVER_MEDIAN * median;
     mean.par_iter_mut()
         .for_each(|m| *m = MISMATCH_GAIN * (*m - level).max(0.0));
