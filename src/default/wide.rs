@@ -112,7 +112,8 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
             guards: &guard_planes,
             inv_tolerance: &inv_tolerance,
         };
-        strided_tasks(next.rows_inside_mut(height).collect(), level.step)
+        let per_task = (height / (4 * rayon::current_num_threads())).clamp(1, TASK_ROWS);
+        strided_tasks(next.rows_inside_mut(height).collect(), level.step, per_task)
             .into_par_iter()
             .for_each(|task| {
                 for (y, out) in task {
@@ -131,22 +132,23 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
     }
 }
 
-/// Rows one task of [`strided_tasks`] filters.
+/// Rows one task of [`strided_tasks`] filters at most: fewer where the frame would
+/// otherwise give fewer than four tasks a thread.
 const TASK_ROWS: usize = 16;
 
 /// The rows of an iteration whose taps lie `step` apart, numbered, in tasks of up to
-/// [`TASK_ROWS`] rows `step` apart (y, y + step, y + 2·step, ...): row y + step reads two
+/// `per_task` rows `step` apart (y, y + step, y + 2·step, ...): row y + step reads two
 /// of the three rows row y read (y and y + step), which are then still in the cache. Taken
 /// in raster order, a row is read again only `step` rows later, and at the widest steps a
 /// frame's rows of values and guards do not stay in the cache that long. Each row's
 /// arithmetic is the same in either order.
-fn strided_tasks<T>(rows: Vec<T>, step: usize) -> Vec<Vec<(usize, T)>> {
+fn strided_tasks<T>(rows: Vec<T>, step: usize, per_task: usize) -> Vec<Vec<(usize, T)>> {
     let height = rows.len();
     let mut rows: Vec<Option<T>> = rows.into_iter().map(Some).collect();
-    let mut tasks = Vec::with_capacity(height.div_ceil(TASK_ROWS) + step);
+    let mut tasks = Vec::with_capacity(height.div_ceil(per_task) + step);
     for first in 0..step.min(height) {
         let ys: Vec<usize> = (first..height).step_by(step).collect();
-        for chunk in ys.chunks(TASK_ROWS) {
+        for chunk in ys.chunks(per_task) {
             tasks.push(
                 chunk
                     .iter()
@@ -456,8 +458,17 @@ mod tests {
 
     #[test]
     fn strided_tasks_hold_every_row_once_in_steps() {
-        for (height, step) in [(0, 1), (1, 16), (5, 1), (37, 4), (100, 16), (7, 16)] {
-            let tasks = strided_tasks((0..height).collect(), step);
+        for (height, step, per_task) in [
+            (0, 1, 16),
+            (1, 16, 16),
+            (5, 1, 16),
+            (37, 4, 16),
+            (100, 16, 16),
+            (7, 16, 16),
+            (1080, 16, 4),
+            (9, 2, 1),
+        ] {
+            let tasks = strided_tasks((0..height).collect(), step, per_task);
             let mut seen: Vec<usize> = tasks
                 .iter()
                 .flatten()
@@ -469,7 +480,7 @@ mod tests {
             seen.sort_unstable();
             assert_eq!(seen, (0..height).collect::<Vec<_>>());
             for task in &tasks {
-                assert!(!task.is_empty() && task.len() <= TASK_ROWS);
+                assert!(!task.is_empty() && task.len() <= per_task);
                 assert!(task.windows(2).all(|w| w[1].0 == w[0].0 + step));
             }
         }
