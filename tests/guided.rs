@@ -1,7 +1,7 @@
 //! The default preset guided by render passes (albedo, normals; docs/algorithm.md
-//! section 4), through the library: on the two fixtures that carry passes (Mitsuba's
-//! checker with an `aov` integrator, Blender Cycles' room with its Denoising Data), and on
-//! synthetic frames for the rules.
+//! section 4), through the library: on the three fixtures that carry passes (Mitsuba's
+//! checker with an `aov` integrator, Blender Cycles' room with its Denoising Data at
+//! 256×192 and at 960×540), and on synthetic frames for the rules.
 
 mod common;
 
