@@ -409,3 +409,61 @@ fn the_regression_stays_finite_on_extreme_samples() {
         assert!(p.iter().all(|v| v.is_finite() && *v >= 0.0));
     }
 }
+
+/// Frames of one row, one column, two rows and other shapes smaller than the wide pass's
+/// reach (4.4: its taps lie up to 16 pixels apart, and its rows are taken in tasks a step
+/// apart) with a textured albedo, so that the wide pass runs, and normals with a zero, an
+/// infinite and a NaN component: every output is finite and the same for every thread
+/// count.
+#[test]
+fn guided_frames_of_every_small_shape_stay_finite_and_deterministic() {
+    let mut rng = Rng(23);
+    let pools: Vec<rayon::ThreadPool> = [1, 2, 3]
+        .map(|n| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+        })
+        .into();
+    for (w, h) in [
+        (1, 1),
+        (1, 40),
+        (40, 1),
+        (2, 33),
+        (17, 2),
+        (70, 5),
+        (33, 17),
+    ] {
+        let n = w * h;
+        let mut plane =
+            |scale: f64| -> Vec<f32> { (0..n).map(|_| (scale * rng.unit()) as f32).collect() };
+        let color = vec![plane(2.0), plane(1.0), plane(0.5)];
+        let albedo = vec![plane(1.0), plane(1.0), plane(1.0)];
+        let mut normal = vec![plane(2.0), plane(2.0), plane(2.0)];
+        normal.iter_mut().flatten().for_each(|v| *v -= 1.0);
+        normal[0][0] = 0.0;
+        normal[1][n / 2] = f32::INFINITY;
+        normal[2][n - 1] = f32::NAN;
+        let image = Image::new(w, h, color, None, Transfer::Linear).unwrap();
+        let guides = Guides {
+            albedo: Some(albedo),
+            normal: Some(normal),
+            motion: None,
+        };
+        let outs: Vec<Image> = pools
+            .iter()
+            .map(|p| {
+                p.install(|| awam::denoise_guided(&image, &guides, &Params::DEFAULT))
+                    .unwrap()
+                    .image
+            })
+            .collect();
+        for p in &outs[0].color {
+            assert!(p.iter().all(|v| v.is_finite()), "{w}x{h}");
+        }
+        for (k, o) in outs.iter().enumerate().skip(1) {
+            assert_eq!(o, &outs[0], "{w}x{h}, pool {k}");
+        }
+    }
+}
