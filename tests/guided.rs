@@ -410,11 +410,11 @@ fn the_regression_stays_finite_on_extreme_samples() {
     }
 }
 
-/// Frames of one row, one column, two rows and other shapes smaller than the wide pass's
-/// reach (4.4: its taps lie up to 16 pixels apart, and its rows are taken in tasks a step
-/// apart) with a textured albedo, so that the wide pass runs, and normals with a zero, an
-/// infinite and a NaN component: every output is finite and the same for every thread
-/// count.
+/// Frames of one pixel, one row, one column, two rows and other shapes with a side shorter
+/// than the wide pass's reach (4.4: its taps lie up to 16 pixels apart, and its rows are
+/// taken in tasks a step apart), with an albedo of random texture, so that the wide pass
+/// runs on all but the single pixel, and normals with a zero, an infinite and a NaN
+/// component: every output is finite and the same for every thread count.
 #[test]
 fn guided_frames_of_every_small_shape_stay_finite_and_deterministic() {
     let mut rng = Rng(23);
