@@ -392,13 +392,14 @@ fn denoised_with(img: &Image, spots: &[(usize, usize)], v: f32) -> Image {
 
 /// Issue 9: one bright but finite sample (a caustic path through a small light), or a
 /// handful, of any magnitude changes nothing, bit for bit, farther than
-/// `influence_radius` (14 at the defaults) from it: the exposure (a median's exponent) and
+/// `influence_radius` (51 at the defaults: the fireflies' light given back where they
+/// gather, docs/algorithm.md 3.6; 14 for the filtering alone) from it: the exposure (a median's exponent) and
 /// the noise correlation (a ratio rounded to 1/128) are image-wide statistics that such
 /// samples do not move. Before: 1e3 at one pixel of cornell 16 spp changed the whole frame.
 #[test]
 fn a_few_bright_samples_change_nothing_outside_their_neighbourhood() {
     let radius = awam::bench::influence_radius(&Params::DEFAULT, false);
-    assert_eq!(radius, 14);
+    assert_eq!(radius, 51);
     let mut rng = Rng(99);
     for (scene, name) in [
         ("cornell", "cornell_0016spp.exr"),

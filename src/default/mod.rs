@@ -11,13 +11,16 @@
 //!    the guide keeps, by [`detail`], the texture that stands above the noise); with render passes
 //!    ([`features`], section 4) the second also weighs by albedo and normal and fits the
 //!    colour to the albedo, read at the albedo filtered by [`albedo`].
-//! 6. [`working`] again: the second pass's result back to the input's values.
+//! 6. [`energy`] (3.3): where fireflies gather, the light the firefly stage took from them
+//!    spread back over the output.
+//! 7. [`working`] again: the second pass's result back to the input's values.
 //!
 //! [`planes`] and [`sort`] hold what several stages share.
 
 mod albedo;
 mod correlation;
 mod detail;
+mod energy;
 mod features;
 mod firefly;
 mod noise;
@@ -102,6 +105,10 @@ pub(crate) struct Prepared {
     /// The pixels of the firefly mask with their values before the firefly stage, v^κ:
     /// temporal filtering (section 5) puts back those that recur across frames.
     sparks: Vec<firefly::Spark>,
+    /// What the firefly stage took from each pixel of the firefly mask (its index and,
+    /// per channel, its linear working value before less after, at least 0), in the
+    /// order of `sparks`: given back where fireflies gather ([`energy`]).
+    taken: Vec<(usize, Vec<f32>)>,
     counts: crate::sanitize::Counts,
     width: usize,
     height: usize,
@@ -167,6 +174,19 @@ fn prepare_working(
     } else {
         firefly::replace_fireflies(&mut linear, &mut z, w, h, k, blobs)
     };
+    // 3.3: what the stage took from each firefly, given back where they gather
+    let taken: Vec<(usize, Vec<f32>)> = sparks
+        .iter()
+        .map(|(i, before)| {
+            let at = linear[0].at(i % w, i / w);
+            let taken = before
+                .iter()
+                .zip(&linear)
+                .map(|(&b, plane)| (b - plane.data[at]).max(0.0))
+                .collect();
+            (*i, taken)
+        })
+        .collect();
     let kappa = space.kappa();
     let sparks = sparks
         .into_iter()
@@ -248,6 +268,7 @@ fn prepare_working(
         guide,
         firefly_mask,
         sparks,
+        taken,
         counts: entered.counts,
         width: w,
         height: h,
@@ -357,10 +378,14 @@ fn moved_neighbours<'a>(centre: &'a Prepared, others: &'a [Neighbour<'a>]) -> Ve
             let scale = working::to_power(r, centre.space.kappa());
             let sparks =
                 temporal::moved_sparks(&o.frame.sparks, &o.frame.firefly_mask, &field, w, h, scale);
+            // in the order of its sparks, as the sparks are
+            let taken =
+                temporal::moved_sparks(&o.frame.taken, &o.frame.firefly_mask, &field, w, h, r);
             MovedNeighbour {
                 planes: moved,
                 passes,
                 sparks,
+                taken,
                 along: o.along.is_some(),
             }
         })
@@ -373,6 +398,8 @@ struct MovedNeighbour {
     planes: InCentreUnits<'static>,
     passes: Vec<Vec<f32>>,
     sparks: Vec<firefly::Spark>,
+    /// What its firefly stage took from each of those sparks, in the centre's units.
+    taken: Vec<(usize, Vec<f32>)>,
     along: bool,
 }
 
@@ -468,11 +495,30 @@ pub(crate) fn finish_temporal(
         motion: None,
     };
     let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true)?;
-    // the firefly mask shows what was taken out: not the sparks that were put back
+    // the firefly mask shows what was taken out: not the sparks that were put back; and
+    // what was taken from the others is given back where they gather (3.3)
     acc.firefly_mask = centre.firefly_mask.clone();
     for &k in &recurring[0] {
         acc.firefly_mask[centre.sparks[k].0] = 0;
     }
+    let given = {
+        let not_recurring = |taken: &[(usize, Vec<f32>)], which: &[usize]| {
+            let mut which = which.to_vec();
+            which.sort_unstable();
+            taken
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| which.binary_search(k).is_err())
+                .map(|(_, t)| t.clone())
+                .collect::<Vec<_>>()
+        };
+        let frames: Vec<Vec<(usize, Vec<f32>)>> = std::iter::once(&centre.taken[..])
+            .chain(moved.iter().map(|m| &m.taken[..]))
+            .zip(&recurring)
+            .map(|(t, which)| not_recurring(t, which))
+            .collect();
+        energy::given_back(&frames, centre.values.len(), w, h)
+    };
     let along_vectors = moved.iter().filter(|m| m.along).count();
     let converted: Vec<InCentreUnits> = moved.into_iter().map(|m| m.planes).collect();
     // the moved neighbours' own samples, beside the accumulation's, only without render
@@ -490,7 +536,7 @@ pub(crate) fn finish_temporal(
         (&[][..], Vec::new())
     };
     drop(mismatch);
-    let mut out = second_pass(input, &acc, blocks, &penalties, p)?;
+    let mut out = second_pass(input, &acc, blocks, &penalties, given.as_ref(), p)?;
     out.summary.neighbour_frames = converted.len();
     out.summary.motion_vectors = along_vectors;
     Ok(out)
@@ -533,17 +579,21 @@ impl InCentreUnits<'_> {
 /// The second pass (3.5) of `centre`, a frame prepared from `input`, alone; the result
 /// back to the input's values.
 pub(crate) fn finish(input: &Image, centre: &Prepared, p: &Params) -> Result<Denoised> {
-    second_pass(input, centre, &[], &[], p)
+    let (nc, w, h) = (centre.values.len(), centre.width, centre.height);
+    let given = energy::given_back(std::slice::from_ref(&centre.taken), nc, w, h);
+    second_pass(input, centre, &[], &[], given.as_ref(), p)
 }
 
 /// The second pass of `centre`, taking samples also from `converted`, neighbouring frames
 /// already in the centre's units (section 5), each with its [`temporal::block_penalty`]
-/// in `penalties` (one per neighbour, or none).
+/// in `penalties` (one per neighbour, or none); `given` is added to its result
+/// ([`energy::given_back`]).
 fn second_pass(
     input: &Image,
     centre: &Prepared,
     converted: &[InCentreUnits],
     penalties: &[Vec<f32>],
+    given: Option<&Vec<Vec<f32>>>,
     p: &Params,
 ) -> Result<Denoised> {
     let (w, h) = (centre.width, centre.height);
@@ -594,9 +644,15 @@ fn second_pass(
         &merged[..]
     };
     match centre.features.wide(nc) {
-        None => pass::run(&second_pass, guide, windows, p, outputs, |u| {
+        None if given.is_none() => pass::run(&second_pass, guide, windows, p, outputs, |u| {
             space.to_output(u)
         })?,
+        None => {
+            pass::run(&second_pass, guide, windows, p, outputs, |u| {
+                space.to_linear(u)
+            })?;
+            give_back(&mut out, given, space);
+        }
         Some(wide) => {
             // 4.4: the wide pass on the linear working values (divided by the albedo, for
             // an RGB beauty), then back to the input's
@@ -607,16 +663,10 @@ fn second_pass(
                 d.divide(&mut out);
             }
             wide::wide_pass(&mut out, w, h, &wide.guards);
-            let d = wide.demodulate;
-            for (c, plane) in out.iter_mut().enumerate() {
-                plane.par_iter_mut().enumerate().for_each(|(i, v)| {
-                    let linear = match &d {
-                        Some(d) => *v * d.divisor(c, i),
-                        None => *v,
-                    };
-                    *v = space.linear_to_output(linear);
-                });
+            if let Some(d) = &wide.demodulate {
+                d.multiply(&mut out);
             }
+            give_back(&mut out, given, space);
         }
     }
     let firefly_mask = centre.firefly_mask.clone();
@@ -624,6 +674,21 @@ fn second_pass(
     denoised.summary.albedo_clamped = centre.features.albedo_clamped;
     denoised.summary.neighbour_frames = other_inputs.len();
     Ok(denoised)
+}
+
+/// Adds to each linear working value of `out` what `given` gives it
+/// ([`energy::add`]), and takes it to the input's values.
+fn give_back(out: &mut [Vec<f32>], given: Option<&Vec<Vec<f32>>>, space: &Working) {
+    for (c, plane) in out.iter_mut().enumerate() {
+        let given = given.map(|g| &g[c][..]);
+        plane.par_iter_mut().enumerate().for_each(|(i, v)| {
+            let linear = match given {
+                Some(g) => energy::add(*v, g[i]),
+                None => *v,
+            };
+            *v = space.linear_to_output(linear);
+        });
+    }
 }
 
 /// How far the change of one input sample can travel in the default preset (docs/algorithm.md 3.7), in pixels
@@ -638,7 +703,11 @@ fn second_pass(
 /// 7×7 mean of their difference (3 more): 14 at the defaults, also with a normal pass
 /// alone or an albedo that carries no information (4.4). With an `albedo` that carries
 /// information there is no such move, and the wide pass reads
-/// the second pass's result 31 (1 + 2 + 4 + 8 + 16) further: 42 at the defaults.
+/// the second pass's result 31 (1 + 2 + 4 + 8 + 16) further: 42 at the defaults. Where
+/// fireflies gather, the light they lost comes back spread over 24 pixels, in a share
+/// counted from the fireflies up to 24 pixels around each (3.3): a sample's change moves
+/// the fireflies up to 3 away, their count up to 27 away, and so what comes back up to 51
+/// away, the radius in either case.
 pub fn influence_radius(p: &Params, albedo: bool) -> usize {
     let noise = 3 + 1 + 3;
     let first = (noise).max(4 + FIRST_PASS_WINDOW.min(p.max_window) / 2);
@@ -648,9 +717,6 @@ pub fn influence_radius(p: &Params, albedo: bool) -> usize {
         first + detail::DETAIL_RADIUS
     };
     let second = noise.max(guide + p.max_window / 2);
-    if albedo {
-        second + wide::REACH
-    } else {
-        second
-    }
+    let filtered = if albedo { second + wide::REACH } else { second };
+    filtered.max(3 + 2 * energy::RADIUS)
 }

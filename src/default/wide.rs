@@ -80,6 +80,17 @@ impl Demodulation<'_> {
                 .for_each(|(i, v)| *v /= self.divisor(c, i));
         }
     }
+
+    /// Multiplies every plane of `values` by its albedo channel, in place: undoes
+    /// [`Demodulation::divide`].
+    pub(crate) fn multiply(&self, values: &mut [Vec<f32>]) {
+        for (c, plane) in values.iter_mut().enumerate() {
+            plane
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(i, v)| *v *= self.divisor(c, i));
+        }
+    }
 }
 
 /// The wide pass over `values` (linear working values, one plane per colour channel,
