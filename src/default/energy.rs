@@ -1,7 +1,7 @@
-//! The fireflies' energy given back (docs/algorithm.md 3.3, "Their light given back"): the firefly stage (3.3) takes
-//! a firefly's light away, and where fireflies gather (a caustic, a small light seen
-//! through glass) that light is real: without it the frame comes out darker there than the
-//! render converges to. What the stage took from each firefly is spread again over a
+//! The fireflies' light given back (docs/algorithm.md 3.3, "Their light given back"): the
+//! firefly stage takes a firefly's light away, and where fireflies gather (a caustic, a
+//! small light seen through glass) that light is real: without it the frame comes out
+//! darker there than the render converges to. What the stage took from each firefly is spread again over a
 //! Gaussian of [`SIGMA`] pixels and added to the output, at most [`CAP`] times the output's
 //! own value. A firefly's share of its light that comes back follows how many fireflies lie
 //! around it (the firefly mask under the same Gaussian, counted in lone fireflies): none
