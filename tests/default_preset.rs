@@ -393,7 +393,8 @@ fn denoised_with(img: &Image, spots: &[(usize, usize)], v: f32) -> Image {
 /// Issue 9: one bright but finite sample (a caustic path through a small light), or a
 /// handful, of any magnitude changes nothing, bit for bit, farther than
 /// `influence_radius` (51 at the defaults: the fireflies' light given back where they
-/// gather, docs/algorithm.md 3.6; 14 for the filtering alone) from it: the exposure (a median's exponent) and
+/// gather, docs/algorithm.md 3.3; 14 for the filtering alone) from it: the exposure (a
+/// median's exponent) and
 /// the noise correlation (a ratio rounded to 1/128) are image-wide statistics that such
 /// samples do not move. Before: 1e3 at one pixel of cornell 16 spp changed the whole frame.
 #[test]
