@@ -92,11 +92,11 @@ fn down(rows: &[f32], busy: &[bool], width: usize, height: usize) -> Vec<f32> {
     out
 }
 
-/// [`down`] at the one pixel `i`, in the same order.
-fn down_at(rows: &[f32], busy: &[bool], width: usize, height: usize, i: usize) -> f32 {
+/// [`down`] with the weights `g` ([`kernel`]) at the one pixel `i`, in the same order.
+fn down_at(g: &[f32], rows: &[f32], busy: &[bool], width: usize, height: usize, i: usize) -> f32 {
     let (x, y) = (i % width, i / width);
     let mut s = 0f32;
-    for (k, &gk) in kernel().iter().enumerate() {
+    for (k, &gk) in g.iter().enumerate() {
         let yy = reflect(y, k as isize - RADIUS as isize, height);
         if busy[yy] {
             s += gk * rows[yy * width + x];
@@ -161,7 +161,7 @@ pub(crate) fn given_back(
     let mut shared: Vec<Vec<(usize, f32)>> = vec![Vec::new(); channels];
     for (i, t) in frames.iter().flatten() {
         let own = fold(i % width, width) * fold(i / width, height);
-        let density = down_at(&rows, &busy, width, height, *i);
+        let density = down_at(&g, &rows, &busy, width, height, *i);
         let count = (density - at[i] * (own - lone)) / lone;
         let share =
             ((count - FLOOR_FIREFLIES) / (FULL_FIREFLIES - FLOOR_FIREFLIES)).clamp(0.0, 1.0);

@@ -73,22 +73,22 @@ impl Demodulation<'_> {
 
     /// Divides every plane of `values` by its albedo channel, in place.
     pub(crate) fn divide(&self, values: &mut [Vec<f32>]) {
-        for (c, plane) in values.iter_mut().enumerate() {
-            plane
-                .par_iter_mut()
-                .enumerate()
-                .for_each(|(i, v)| *v /= self.divisor(c, i));
-        }
+        self.each(values, |v, d| *v /= d);
     }
 
     /// Multiplies every plane of `values` by its albedo channel, in place: undoes
     /// [`Demodulation::divide`].
     pub(crate) fn multiply(&self, values: &mut [Vec<f32>]) {
+        self.each(values, |v, d| *v *= d);
+    }
+
+    /// `op` on every sample of `values` with its [`Demodulation::divisor`].
+    fn each(&self, values: &mut [Vec<f32>], op: impl Fn(&mut f32, f32) + Sync) {
         for (c, plane) in values.iter_mut().enumerate() {
             plane
                 .par_iter_mut()
                 .enumerate()
-                .for_each(|(i, v)| *v *= self.divisor(c, i));
+                .for_each(|(i, v)| op(v, self.divisor(c, i)));
         }
     }
 }
