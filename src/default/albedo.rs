@@ -93,22 +93,26 @@ pub(crate) struct Replicated {
 impl Replicated {
     fn new(planes: &[Vec<f32>], width: usize, height: usize) -> Replicated {
         let stride = width + 2 * PAD;
+        // rows in parallel: on one thread this copy took about a third of the filter's
+        // time in a fresh process (a 1920×1080 frame, three planes)
         let data = planes
             .iter()
             .map(|p| {
                 let mut d = vec![0f32; stride * (height + 2 * PAD)];
-                for (yy, row) in d.chunks_exact_mut(stride).enumerate() {
-                    let y = (yy as isize - PAD as isize).clamp(0, height as isize - 1) as usize;
-                    let src = &p[y * width..][..width];
-                    let inside = &mut row[PAD..][..width];
-                    inside
-                        .iter_mut()
-                        .zip(src)
-                        .for_each(|(o, &v)| *o = unit_albedo(v));
-                    let (first, last) = (inside[0], inside[width - 1]);
-                    row[..PAD].iter_mut().for_each(|v| *v = first);
-                    row[PAD + width..].iter_mut().for_each(|v| *v = last);
-                }
+                d.par_chunks_exact_mut(stride)
+                    .enumerate()
+                    .for_each(|(yy, row)| {
+                        let y = (yy as isize - PAD as isize).clamp(0, height as isize - 1);
+                        let src = &p[y as usize * width..][..width];
+                        let inside = &mut row[PAD..][..width];
+                        inside
+                            .iter_mut()
+                            .zip(src)
+                            .for_each(|(o, &v)| *o = unit_albedo(v));
+                        let (first, last) = (inside[0], inside[width - 1]);
+                        row[..PAD].iter_mut().for_each(|v| *v = first);
+                        row[PAD + width..].iter_mut().for_each(|v| *v = last);
+                    });
                 d
             })
             .collect();

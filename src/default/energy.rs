@@ -158,13 +158,19 @@ pub(crate) fn given_back(
             .sum()
     };
     let (rows, busy) = across(&marks, width, height);
+    // each firefly's share on its own (in parallel, collected in order)
+    let all: Vec<&(usize, Vec<f32>)> = frames.iter().flatten().collect();
+    let shares: Vec<f32> = all
+        .par_iter()
+        .map(|(i, _)| {
+            let own = fold(i % width, width) * fold(i / width, height);
+            let density = down_at(&g, &rows, &busy, width, height, *i);
+            let count = (density - at[i] * (own - lone)) / lone;
+            ((count - FLOOR_FIREFLIES) / (FULL_FIREFLIES - FLOOR_FIREFLIES)).clamp(0.0, 1.0)
+        })
+        .collect();
     let mut shared: Vec<Vec<(usize, f32)>> = vec![Vec::new(); channels];
-    for (i, t) in frames.iter().flatten() {
-        let own = fold(i % width, width) * fold(i / width, height);
-        let density = down_at(&g, &rows, &busy, width, height, *i);
-        let count = (density - at[i] * (own - lone)) / lone;
-        let share =
-            ((count - FLOOR_FIREFLIES) / (FULL_FIREFLIES - FLOOR_FIREFLIES)).clamp(0.0, 1.0);
+    for ((i, t), &share) in all.into_iter().zip(&shares) {
         if share > 0.0 {
             for (points, &v) in shared.iter_mut().zip(t) {
                 points.push((*i, per_frame * share * v.max(0.0)));
