@@ -93,8 +93,7 @@ pub(crate) struct Replicated {
 impl Replicated {
     fn new(planes: &[Vec<f32>], width: usize, height: usize) -> Replicated {
         let stride = width + 2 * PAD;
-        // rows in parallel: on one thread this copy took about a third of the filter's
-        // time in a fresh process (a 1920×1080 frame, three planes)
+        // rows in parallel, as the filter's bands are (each row's values are the same)
         let data = planes
             .iter()
             .map(|p| {
