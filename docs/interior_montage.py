@@ -20,9 +20,12 @@ import argparse
 import os
 import subprocess
 
-import cv2
-import numpy as np
-import OpenEXR
+try:
+    import cv2
+    import numpy as np
+    import OpenEXR
+except ImportError as e:
+    raise SystemExit(f"{e}: pip install numpy opencv-python-headless OpenEXR pyoidn")
 
 ALBEDO = "ViewLayer.Denoising Albedo"
 NORMAL = "ViewLayer.Denoising Normal"
