@@ -116,14 +116,15 @@ def main():
     rows = []
     for passes in (False, True):
         tag = "passes" if passes else "no_passes"
+        theirs = oidn(a.noisy, passes)
+        write_exr(f"{a.frames}/oidn_{tag}.exr", theirs)
         frames = [
             ("noisy", noisy),
             ("awam before", awam(a.before, a.noisy, f"{a.frames}/before_{tag}.exr", passes)),
             ("awam", awam(a.awam, a.noisy, f"{a.frames}/awam_{tag}.exr", passes)),
-            ("OIDN", oidn(a.noisy, passes)),
+            ("OIDN", theirs),
             ("reference", ref),
         ]
-        write_exr(f"{a.frames}/oidn_{tag}.exr", frames[3][1])
         tiles = []
         for name, img in frames:
             crop = srgb8(img[y : y + h, x : x + w])[..., ::-1]
