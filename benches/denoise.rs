@@ -163,6 +163,18 @@ fn guided(c: &mut Criterion) {
                 b.iter(|| pool.install(|| awam::bench::albedo_nl_means(albedo, w, h, 0.056)))
             });
         }
+        // the non-local pass (docs/algorithm.md 3.5) alone, on the frame's colour, at a
+        // level of 0.15 (about the median of this frame's) and no texture measured: every
+        // pixel weighs all 24 neighbours
+        g.bench_function(BenchmarkId::new("non-local-pass-1920x1080", n), |b| {
+            let inv = vec![1.0 / (2.1 * 0.15); w * h];
+            let texture = vec![0.0; w * h];
+            b.iter_batched_ref(
+                || img.color.clone(),
+                |values| pool.install(|| awam::bench::non_local(values, w, h, &inv, 2.1, &texture)),
+                criterion::BatchSize::LargeInput,
+            )
+        });
         g.bench_function(BenchmarkId::new("default-1920x1080-no-passes", n), |b| {
             b.iter(|| pool.install(|| awam::denoise(&img, &Params::DEFAULT).unwrap()))
         });

@@ -21,18 +21,24 @@ pub(crate) const DETAIL_FROM: f32 = 0.1;
 /// See [`DETAIL_FROM`].
 pub(crate) const FULL_FROM: f32 = 0.25;
 
-/// Moves each pixel of `guide` (padded, in z) towards `sharp` (padded alike) by
-/// `t = clamp((q − DETAIL_FROM) / (FULL_FROM − DETAIL_FROM), 0, 1)`, where q is the 7×7
-/// mean (cut to the image) of the squared difference of the two, averaged over the
-/// channels, divided by the square of the pixel's noise level, `1 / (σ_I · ι)` with ι
-/// from `inv_sigma` (unpadded).
-pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], inv_sigma: &[f32], sigma_i: f32) {
+/// The measure of texture q per pixel (unpadded): the 7×7 mean (cut to the image) of the
+/// squared difference of `guide` and `sharp` (padded, in z), averaged over the channels,
+/// divided by the square of the pixel's noise level, `1 / (σ_I · ι)` with ι from
+/// `inv_sigma` (unpadded); 0 where that is not a number (a σ_I too large for f32 makes ι 0
+/// and σ_I infinite). [`keep_detail`] moves the guide by it, and the non-local pass (3.5)
+/// gives way by it.
+pub(crate) fn texture(
+    guide: &[Padded],
+    sharp: &[Padded],
+    inv_sigma: &[f32],
+    sigma_i: f32,
+) -> Vec<f32> {
     let Some(first) = guide.first() else {
-        return;
+        return Vec::new();
     };
     let (width, height) = (first.width, first.height);
     if width == 0 || height == 0 {
-        return;
+        return Vec::new();
     }
     let nc = guide.len() as f32;
     let mut d2 = vec![0f32; width * height];
@@ -64,28 +70,45 @@ pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], inv_sigma: &[f
         |v| v,
     );
     drop((d2, tmp));
+    mean.par_iter_mut()
+        .zip(inv_sigma.par_iter())
+        .for_each(|(m, &inv)| {
+            let l = sigma_i * inv;
+            let q = *m * l * l;
+            *m = if q.is_nan() { 0.0 } else { q };
+        });
+    mean
+}
+
+/// Moves each pixel of `guide` (padded, in z) towards `sharp` (padded alike) by
+/// `t = clamp((q − DETAIL_FROM) / (FULL_FROM − DETAIL_FROM), 0, 1)`, q from `texture`
+/// ([`texture`] of the two).
+pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], texture: &[f32]) {
+    let Some(first) = guide.first() else {
+        return;
+    };
+    let width = first.width;
+    if width == 0 {
+        return;
+    }
     for (g, s) in guide.iter_mut().zip(sharp) {
         g.rows_mut()
             .into_par_iter()
             .zip(s.rows().into_par_iter())
             .enumerate()
             .for_each(|(y, (g, s))| {
-                let at = y * width;
-                let (mean, inv) = (&mean[at..at + width], &inv_sigma[at..at + width]);
-                for (((g, &s), &m), &inv) in g.iter_mut().zip(s).zip(mean).zip(inv) {
-                    let t = share(m, sigma_i * inv);
+                let q = &texture[y * width..][..width];
+                for ((g, &s), &q) in g.iter_mut().zip(s).zip(q) {
+                    let t = share(q);
                     *g += t * (s - *g);
                 }
             });
     }
 }
 
-/// How far towards the sharp estimate a pixel moves, from the mean squared difference `m`
-/// and `1 / level` (`σ_I · ι`). Where that is not a number (a σ_I too large for f32 makes
-/// ι 0 and σ_I infinite), the guide stays.
+/// How far towards the sharp estimate a pixel with the measure `q` moves.
 #[inline(always)]
-fn share(m: f32, inv_level: f32) -> f32 {
-    let q = m * inv_level * inv_level;
+fn share(q: f32) -> f32 {
     let t = (q - DETAIL_FROM) / (FULL_FROM - DETAIL_FROM);
     if t > 0.0 {
         t.min(1.0)
@@ -119,7 +142,9 @@ mod tests {
             .collect();
         let sigma_i = 2.1f32;
         let mut guide = padded(&g, width, height);
-        keep_detail(&mut guide, &padded(&s, width, height), &inv, sigma_i);
+        let sp = padded(&s, width, height);
+        let measured = texture(&guide, &sp, &inv, sigma_i);
+        keep_detail(&mut guide, &sp, &measured);
         let (mut low, mut high, mut between) = (0, 0, 0);
         for y in 0..height {
             for x in 0..width {
@@ -137,6 +162,11 @@ mod tests {
                 let i = y * width + x;
                 let level = 1.0 / (f64::from(sigma_i) * f64::from(inv[i]));
                 let q = sum / count / (level * level);
+                let got = f64::from(measured[i]);
+                assert!(
+                    (got - q).abs() <= 1e-4 * q.max(1e-2),
+                    "({x}, {y}): q {got} against {q}"
+                );
                 let t = ((q - 0.1) / 0.15).clamp(0.0, 1.0);
                 if t == 0.0 {
                     low += 1;
@@ -182,7 +212,9 @@ mod tests {
         let inv = vec![1.0 / (sigma_i * level); width * height];
         let mut guide = padded(&smooth, width, height);
         let border_before = guide[0].data[0];
-        keep_detail(&mut guide, &padded(&sharp, width, height), &inv, sigma_i);
+        let sp = padded(&sharp, width, height);
+        let q = texture(&guide, &sp, &inv, sigma_i);
+        keep_detail(&mut guide, &sp, &q);
         for y in 0..height {
             for (x, want) in [(2, 1.0), (width - 3, sharp[1][y * width + width - 3])] {
                 let got = guide[1].data[guide[1].at(x, y)];

@@ -24,6 +24,7 @@ mod energy;
 mod features;
 mod firefly;
 mod noise;
+mod nonlocal;
 mod pass;
 mod planes;
 mod sort;
@@ -68,6 +69,20 @@ pub fn wide_pass(values: &mut [Vec<f32>], width: usize, height: usize, guards: &
     wide::wide_pass(values, width, height, &guards);
 }
 
+/// The non-local pass (3.5) over `values` (linear working values, unpadded planes `width`
+/// wide), in place, with ι = `inv_level` (1 / (σ_I · level)) and the detail measure
+/// `texture` per pixel: for the benches.
+pub fn non_local(
+    values: &mut [Vec<f32>],
+    width: usize,
+    height: usize,
+    inv_level: &[f32],
+    sigma_i: f32,
+    texture: &[f32],
+) {
+    nonlocal::non_local(values, width, height, inv_level, sigma_i, texture);
+}
+
 /// The non-local means of the albedo (4.3) with strength `h` over albedo planes (unpadded,
 /// `width` wide, held to [0, 1] as the passes read them): for the benches.
 pub fn albedo_nl_means(albedo: &[Vec<f32>], width: usize, height: usize, h: f32) -> Vec<Vec<f32>> {
@@ -101,6 +116,10 @@ pub(crate) struct Prepared {
     features: Features,
     /// The first pass's result in z, padded: the second pass's guide.
     guide: Vec<Padded>,
+    /// The guide's measure of texture per pixel (3.5), without an albedo that carries
+    /// information (for an accumulation, its centre frame's); empty with one. The
+    /// non-local pass runs where it is not empty.
+    texture: Vec<f32>,
     firefly_mask: Vec<u8>,
     /// The pixels of the firefly mask with their values before the firefly stage, v^κ:
     /// temporal filtering (section 5) puts back those that recur across frames.
@@ -255,8 +274,15 @@ fn prepare_working(
         space.to_z(u)
     })?;
     drop(first_guide);
+    // the measure of texture the guide moves by, and pass 3 gives way by; an accumulation
+    // takes its centre frame's (denoise_temporal)
+    let texture = if sharp.is_empty() {
+        Vec::new()
+    } else {
+        detail::texture(&guide, &sharp, &inv_sigma, p.sigma_i as f32)
+    };
     if !sharp.is_empty() {
-        detail::keep_detail(&mut guide, &sharp, &inv_sigma, p.sigma_i as f32);
+        detail::keep_detail(&mut guide, &sharp, &texture);
     }
     drop(sharp);
     Ok(Prepared {
@@ -266,6 +292,7 @@ fn prepare_working(
         inv_sigma,
         features,
         guide,
+        texture,
         firefly_mask,
         sparks,
         taken,
@@ -495,6 +522,11 @@ pub(crate) fn finish_temporal(
         motion: None,
     };
     let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true)?;
+    // pass 3 (3.5) gives way where the centre frame alone shows texture: with a measure
+    // of the accumulation's own (its first pass's two results against its own noise
+    // level) the still Mitsuba shot lost 0.14 and 0.21 dB at --temporal 2 and 4 against
+    // no pass 3, with the centre's it scores +0.03 and -0.01
+    acc.texture.clone_from(&centre.texture);
     // the firefly mask shows what was taken out: not the sparks that were put back; and
     // what was taken from the others is given back where they gather (3.3)
     acc.firefly_mask = centre.firefly_mask.clone();
@@ -643,14 +675,23 @@ fn second_pass(
         merged = temporal::merged_guide(&centre.guide, &others, &centre.inv_sigma);
         &merged[..]
     };
+    // 3.5, pass 3: the non-local pass, where the texture it gives way to was measured
+    let non_local = !centre.texture.is_empty();
     match centre.features.wide(nc) {
-        None if given.is_none() => pass::run(&second_pass, guide, windows, p, outputs, |u| {
-            space.to_output(u)
-        })?,
+        None if given.is_none() && !non_local => {
+            pass::run(&second_pass, guide, windows, p, outputs, |u| {
+                space.to_output(u)
+            })?
+        }
         None => {
             pass::run(&second_pass, guide, windows, p, outputs, |u| {
                 space.to_linear(u)
             })?;
+            if non_local {
+                let sigma_i = p.sigma_i as f32;
+                let (inv, tex) = (&centre.inv_sigma, &centre.texture);
+                nonlocal::non_local(&mut out, w, h, inv, sigma_i, tex);
+            }
             give_back(&mut out, given, space);
         }
         Some(wide) => {
@@ -701,7 +742,9 @@ fn give_back(out: &mut [Vec<f32>], given: Option<&Vec<Vec<f32>>>, space: &Workin
 /// result `max_window / 2` away: 7 + 4 = 11 at the defaults (a 23×23 window). Without
 /// render passes the guide is the first pass's result moved towards its sharp one by a
 /// 7×7 mean of their difference (3 more): 14 at the defaults, also with a normal pass
-/// alone or an albedo that carries no information (4.4). With an `albedo` that carries
+/// alone or an albedo that carries no information (4.4), and the non-local pass reads the
+/// second pass's result 7 further (offsets up to 4, patches of radius 3): 21. With an
+/// `albedo` that carries
 /// information there is no such move, and the wide pass reads
 /// the second pass's result 31 (1 + 2 + 4 + 8 + 16) further: 42 at the defaults. Where
 /// fireflies gather, the light they lost comes back spread over 24 pixels, in a share
@@ -717,6 +760,10 @@ pub fn influence_radius(p: &Params, albedo: bool) -> usize {
         first + detail::DETAIL_RADIUS
     };
     let second = noise.max(guide + p.max_window / 2);
-    let filtered = if albedo { second + wide::REACH } else { second };
+    let filtered = if albedo {
+        second + wide::REACH
+    } else {
+        second + nonlocal::REACH
+    };
     filtered.max(3 + 2 * energy::RADIUS)
 }

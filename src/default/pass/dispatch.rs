@@ -1,9 +1,11 @@
-//! [`filter_row`] and the wide pass's [`wide::filter_row`] built for each instruction set
-//! of [`Isa`], and the calls that pick one: the crate's only `unsafe`.
+//! [`filter_row`], the wide pass's [`wide::filter_row`], the albedo filter's and the
+//! non-local pass's bands built for each instruction set of [`Isa`], and the calls that
+//! pick one: the crate's only `unsafe`.
 
 use super::kernel::{filter_row, PassPlanes};
 use crate::cpu::{Isa, AVX2_LANES, AVX512_LANES, BASE_LANES};
 use crate::default::albedo::{self, Factors, Replicated, Scratch};
+use crate::default::nonlocal::{self, Centre, Source};
 use crate::default::wide::{self, Level};
 
 #[cfg(target_arch = "x86_64")]
@@ -149,6 +151,62 @@ pub(crate) fn albedo_band_on(
             // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the one
             // feature `albedo_band_avx512` is built for.
             unsafe { albedo_band_avx512(a, factors, y0, n, scratch, rows) }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn nonlocal_band_avx2(
+    s: &Source,
+    centre: &Centre,
+    y0: usize,
+    n: usize,
+    scratch: &mut nonlocal::Scratch,
+    rows: &mut [&mut [f32]],
+) {
+    nonlocal::filter_band(s, centre, y0, n, scratch, rows);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn nonlocal_band_avx512(
+    s: &Source,
+    centre: &Centre,
+    y0: usize,
+    n: usize,
+    scratch: &mut nonlocal::Scratch,
+    rows: &mut [&mut [f32]],
+) {
+    nonlocal::filter_band(s, centre, y0, n, scratch, rows);
+}
+
+/// [`nonlocal::filter_band`] built for `isa`.
+#[allow(unsafe_code)]
+pub(crate) fn nonlocal_band_on(
+    isa: Isa,
+    s: &Source,
+    centre: &Centre,
+    y0: usize,
+    n: usize,
+    scratch: &mut nonlocal::Scratch,
+    rows: &mut [&mut [f32]],
+) {
+    match isa {
+        Isa::Base => nonlocal::filter_band(s, centre, y0, n, scratch, rows),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => {
+            debug_assert!(std::arch::is_x86_feature_detected!("avx2"));
+            // SAFETY: `Isa::Avx2` is only made when the CPU reports AVX2 (`Isa::detect`,
+            // `Isa::all`), the one feature `nonlocal_band_avx2` is built for.
+            unsafe { nonlocal_band_avx2(s, centre, y0, n, scratch, rows) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => {
+            debug_assert!(std::arch::is_x86_feature_detected!("avx512f"));
+            // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the one
+            // feature `nonlocal_band_avx512` is built for.
+            unsafe { nonlocal_band_avx512(s, centre, y0, n, scratch, rows) }
         }
     }
 }
