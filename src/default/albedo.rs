@@ -9,6 +9,7 @@
 
 use super::features::unit_albedo;
 use super::pass::{albedo_band_on, exp_neg};
+use super::planes::row_bands;
 use crate::cpu::Isa;
 use rayon::prelude::*;
 
@@ -58,20 +59,17 @@ pub(crate) fn nl_means_on(
         distance: 1.0 / (9.0 * h),
         out: scale,
     };
-    let mut bands: Vec<Vec<&mut [f32]>> = (0..height.div_ceil(BAND)).map(|_| Vec::new()).collect();
-    for plane in out.iter_mut() {
-        for (band, rows) in plane.chunks_mut(BAND * width).zip(bands.iter_mut()) {
-            rows.push(band);
-        }
-    }
-    bands.into_par_iter().enumerate().for_each_init(
-        || Scratch::new(nc),
-        |scratch, (b, mut rows)| {
-            let y0 = b * BAND;
-            let n = BAND.min(height - y0);
-            albedo_band_on(isa, &padded, factors, y0, n, scratch, &mut rows);
-        },
-    );
+    row_bands(&mut out, width, BAND)
+        .into_par_iter()
+        .enumerate()
+        .for_each_init(
+            || Scratch::new(nc),
+            |scratch, (b, mut rows)| {
+                let y0 = b * BAND;
+                let n = BAND.min(height - y0);
+                albedo_band_on(isa, &padded, factors, y0, n, scratch, &mut rows);
+            },
+        );
     out
 }
 

@@ -109,7 +109,13 @@ pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], texture: &[f32
 /// How far towards the sharp estimate a pixel with the measure `q` moves.
 #[inline(always)]
 fn share(q: f32) -> f32 {
-    let t = (q - DETAIL_FROM) / (FULL_FROM - DETAIL_FROM);
+    ramp(q, DETAIL_FROM, FULL_FROM)
+}
+
+/// `clamp((q − from) / (full − from), 0, 1)`, and 0 where that is not a number.
+#[inline(always)]
+pub(crate) fn ramp(q: f32, from: f32, full: f32) -> f32 {
+    let t = (q - from) / (full - from);
     if t > 0.0 {
         t.min(1.0)
     } else {

@@ -7,7 +7,9 @@
 //! values. Where the guide's detail step (3.5) found texture standing above the noise,
 //! the pass steps aside: there a patch shifted by a texel matches well enough to blur it.
 
+use super::detail::ramp;
 use super::pass::{exp_neg, nonlocal_band_on};
+use super::planes::row_bands;
 use crate::cpu::Isa;
 use rayon::prelude::*;
 
@@ -91,20 +93,17 @@ pub(crate) fn non_local_on(
         sigma_i,
         texture,
     };
-    let mut bands: Vec<Vec<&mut [f32]>> = (0..height.div_ceil(BAND)).map(|_| Vec::new()).collect();
-    for plane in values.iter_mut() {
-        for (band, rows) in plane.chunks_mut(BAND * width).zip(bands.iter_mut()) {
-            rows.push(band);
-        }
-    }
-    bands.into_par_iter().enumerate().for_each_init(
-        || Scratch::new(nc),
-        |scratch, (b, mut rows)| {
-            let y0 = b * BAND;
-            let n = BAND.min(height - y0);
-            nonlocal_band_on(isa, &source, &centre, y0, n, scratch, &mut rows);
-        },
-    );
+    row_bands(values, width, BAND)
+        .into_par_iter()
+        .enumerate()
+        .for_each_init(
+            || Scratch::new(nc),
+            |scratch, (b, mut rows)| {
+                let y0 = b * BAND;
+                let n = BAND.min(height - y0);
+                nonlocal_band_on(isa, &source, &centre, y0, n, scratch, &mut rows);
+            },
+        );
 }
 
 /// What the pass reads of each pixel as a centre, unpadded.
@@ -257,21 +256,10 @@ pub(crate) fn filter_band(
                 for ((((o, &v), &a), &d), &q) in o.iter_mut().zip(own).zip(a).zip(d).zip(q) {
                     // the centre weighs 1
                     let mean = (a + v) / (d + 1.0);
-                    *o = v + (1.0 - texture_share(q)) * (mean - v);
+                    *o = v + (1.0 - ramp(q, TEXTURE_FROM, TEXTURE_FULL)) * (mean - v);
                 }
             }
         }
-    }
-}
-
-/// How far a pixel with the detail step's measure `q` stays as it is.
-#[inline(always)]
-fn texture_share(q: f32) -> f32 {
-    let t = (q - TEXTURE_FROM) / (TEXTURE_FULL - TEXTURE_FROM);
-    if t > 0.0 {
-        t.min(1.0)
-    } else {
-        0.0
     }
 }
 

@@ -93,6 +93,23 @@ impl Padded {
     }
 }
 
+/// `planes` (each `width` wide) cut into bands of `rows` rows: per band, the band of
+/// every plane, in plane order, for tasks that each fill one band.
+pub(crate) fn row_bands(
+    planes: &mut [Vec<f32>],
+    width: usize,
+    rows: usize,
+) -> Vec<Vec<&mut [f32]>> {
+    let height = planes.first().map_or(0, |p| p.len() / width.max(1));
+    let mut bands: Vec<Vec<&mut [f32]>> = (0..height.div_ceil(rows)).map(|_| Vec::new()).collect();
+    for plane in planes.iter_mut() {
+        for (band, list) in plane.chunks_mut(rows * width).zip(bands.iter_mut()) {
+            list.push(band);
+        }
+    }
+    bands
+}
+
 /// Row `y` of `plane` with its end samples repeated once on either side, into `out`
 /// (`width + 2` long); `y` is clamped to the image.
 pub(crate) fn replicated_row(
