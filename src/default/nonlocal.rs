@@ -15,8 +15,8 @@ use rayon::prelude::*;
 
 /// Offsets are taken this many pixels apart: neighbours one pixel off share the pixel
 /// filter's footprint and their noise, and every other pixel out to [`SEARCH`] reached
-/// further at the cost of half the offsets (on the 960×540 room +0.8 dB at 2 spp
-/// against +0.6 for every pixel out to 3, measured on a prototype).
+/// further at half the offsets (on the 960×540 room +0.78 dB at 2 spp against +0.61 for
+/// every pixel out to 3, measured on a prototype, docs/algorithm.md 3.5).
 pub(crate) const STEP: usize = 2;
 /// Search radius: offsets −4, −2, 0, 2, 4 along each axis, 24 neighbours.
 pub(crate) const SEARCH: usize = 4;
@@ -29,7 +29,7 @@ const PAD: usize = SEARCH + PATCH;
 /// twice its square count fully.
 pub(crate) const TOLERANCE: f32 = 0.3;
 /// The detail step's measure q (its mean squared difference in squared noise levels,
-/// [`super::detail::keep_detail`]) from which the pass gives way, fully from
+/// [`super::detail::texture`]) from which the pass gives way, fully from
 /// [`TEXTURE_FULL`]: where the difference is noise alone it is about 0.04–0.07.
 pub(crate) const TEXTURE_FROM: f32 = 0.045;
 /// See [`TEXTURE_FROM`].
