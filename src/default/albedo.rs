@@ -9,7 +9,7 @@
 
 use super::features::unit_albedo;
 use super::pass::{albedo_band_on, exp_neg};
-use super::planes::row_bands;
+use super::planes::{edge_replicated, row_bands};
 use crate::cpu::Isa;
 use rayon::prelude::*;
 
@@ -91,27 +91,9 @@ pub(crate) struct Replicated {
 impl Replicated {
     fn new(planes: &[Vec<f32>], width: usize, height: usize) -> Replicated {
         let stride = width + 2 * PAD;
-        // rows in parallel, as the filter's bands are (each row's values are the same)
         let data = planes
             .iter()
-            .map(|p| {
-                let mut d = vec![0f32; stride * (height + 2 * PAD)];
-                d.par_chunks_exact_mut(stride)
-                    .enumerate()
-                    .for_each(|(yy, row)| {
-                        let y = (yy as isize - PAD as isize).clamp(0, height as isize - 1);
-                        let src = &p[y as usize * width..][..width];
-                        let inside = &mut row[PAD..][..width];
-                        inside
-                            .iter_mut()
-                            .zip(src)
-                            .for_each(|(o, &v)| *o = unit_albedo(v));
-                        let (first, last) = (inside[0], inside[width - 1]);
-                        row[..PAD].iter_mut().for_each(|v| *v = first);
-                        row[PAD + width..].iter_mut().for_each(|v| *v = last);
-                    });
-                d
-            })
+            .map(|p| edge_replicated(p, width, height, PAD, unit_albedo))
             .collect();
         Replicated {
             data,

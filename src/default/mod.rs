@@ -47,6 +47,7 @@ use rayon::prelude::*;
 use std::borrow::Cow;
 use working::Working;
 
+pub use nonlocal::non_local;
 pub(crate) use temporal::along_vectors;
 
 /// The wide pass (4.4) over `values` (unpadded planes `width` wide), in place, guarded by
@@ -67,20 +68,6 @@ pub fn wide_pass(values: &mut [Vec<f32>], width: usize, height: usize, guards: &
         })
         .collect();
     wide::wide_pass(values, width, height, &guards);
-}
-
-/// The non-local pass (3.5) over `values` (linear working values, unpadded planes `width`
-/// wide), in place, with ι = `inv_level` (1 / (σ_I · level)) and the detail measure
-/// `texture` per pixel: for the benches.
-pub fn non_local(
-    values: &mut [Vec<f32>],
-    width: usize,
-    height: usize,
-    inv_level: &[f32],
-    sigma_i: f32,
-    texture: &[f32],
-) {
-    nonlocal::non_local(values, width, height, inv_level, sigma_i, texture);
 }
 
 /// The non-local means of the albedo (4.3) with strength `h` over albedo planes (unpadded,
@@ -279,11 +266,10 @@ fn prepare_working(
     let texture = if sharp.is_empty() {
         Vec::new()
     } else {
-        detail::texture(&guide, &sharp, &inv_sigma, p.sigma_i as f32)
-    };
-    if !sharp.is_empty() {
+        let texture = detail::texture(&guide, &sharp, &inv_sigma, p.sigma_i as f32);
         detail::keep_detail(&mut guide, &sharp, &texture);
-    }
+        texture
+    };
     drop(sharp);
     Ok(Prepared {
         space,

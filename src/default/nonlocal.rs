@@ -9,7 +9,7 @@
 
 use super::detail::ramp;
 use super::pass::{exp_neg, nonlocal_band_on};
-use super::planes::row_bands;
+use super::planes::{edge_replicated, row_bands};
 use crate::cpu::Isa;
 use rayon::prelude::*;
 
@@ -49,12 +49,13 @@ const TILE: usize = 256;
 /// Each pixel p becomes the weighted mean of itself and its 24 neighbours p + δ,
 /// δ ∈ {−4, −2, 0, 2, 4}² \ {0}: with D the mean over the 7×7 patch of the squared
 /// difference of the luminance z (the mean over the channels of √value) between the
-/// patches around p + δ and p, and σ = [`TOLERANCE`] × the level,
+/// patches around p + δ and p, and σ = `TOLERANCE` (0.3) × the level,
 /// `w = exp(−max(D / (2σ²) − 1, 0))`; p itself weighs 1, as much as a patch that
 /// matches within the noise.
 /// That mean then replaces p by the share `1 − clamp((q − TEXTURE_FROM) /
-/// (TEXTURE_FULL − TEXTURE_FROM), 0, 1)`. Outside the image the edge repeats.
-pub(crate) fn non_local(
+/// (TEXTURE_FULL − TEXTURE_FROM), 0, 1)`. Outside the image the edge repeats. (Public for
+/// the benches, through `awam::bench`.)
+pub fn non_local(
     values: &mut [Vec<f32>],
     width: usize,
     height: usize,
@@ -129,20 +130,7 @@ impl Source {
         let rows = height + 2 * PAD;
         let values: Vec<Vec<f32>> = planes
             .iter()
-            .map(|p| {
-                let mut d = vec![0f32; stride * rows];
-                d.par_chunks_exact_mut(stride)
-                    .enumerate()
-                    .for_each(|(yy, row)| {
-                        let y = (yy as isize - PAD as isize).clamp(0, height as isize - 1);
-                        let src = &p[y as usize * width..][..width];
-                        row[PAD..][..width].copy_from_slice(src);
-                        let (first, last) = (src[0], src[width - 1]);
-                        row[..PAD].iter_mut().for_each(|v| *v = first);
-                        row[PAD + width..].iter_mut().for_each(|v| *v = last);
-                    });
-                d
-            })
+            .map(|p| edge_replicated(p, width, height, PAD, |v| v))
             .collect();
         let inv_nc = 1.0 / planes.len() as f32;
         let mut z = vec![0f32; stride * rows];
@@ -194,9 +182,10 @@ pub(crate) struct Scratch {
     sums: Vec<[f32; TILE]>,
     /// One row's squared differences, [`PATCH`] columns wider on either side.
     row: Vec<f32>,
-    /// Per pixel of the tile: the factor of D in the weight's exponent, the weights' sum
-    /// and the weighted sums of each plane.
+    /// Per pixel of the tile: the factor of D in the weight's exponent, the share of the
+    /// mean the pixel takes, the weights' sum and the weighted sums of each plane.
     factor: Vec<f32>,
+    share: Vec<f32>,
     den: Vec<f32>,
     acc: Vec<Vec<f32>>,
 }
@@ -207,6 +196,7 @@ impl Scratch {
             sums: vec![[0f32; TILE]; BAND + 2 * PATCH],
             row: vec![0f32; TILE + 2 * PATCH],
             factor: vec![0f32; BAND * TILE],
+            share: vec![0f32; BAND * TILE],
             den: vec![0f32; BAND * TILE],
             acc: vec![vec![0f32; BAND * TILE]; nc],
         }
@@ -234,29 +224,34 @@ pub(crate) fn filter_band(
         let tw = TILE.min(width - x0);
         for r in 0..n {
             let at = (y0 + r) * width + x0;
-            let inv = &centre.inv_level[at..][..tw];
+            let (inv, q) = (&centre.inv_level[at..][..tw], &centre.texture[at..][..tw]);
             let f = &mut scratch.factor[r * TILE..][..tw];
             for (f, &inv) in f.iter_mut().zip(inv) {
                 let l = centre.sigma_i * inv;
                 // ι may be 0 (σ_I beyond f32) or held at f32::MAX: keep the factor finite
                 *f = (l * l * half_inv_tol2).min(f32::MAX);
             }
+            let share = &mut scratch.share[r * TILE..][..tw];
+            for (t, &q) in share.iter_mut().zip(q) {
+                *t = 1.0 - ramp(q, TEXTURE_FROM, TEXTURE_FULL);
+            }
         }
         filter_tile(s, (y0, n), (x0, tw), scratch);
-        let Scratch { acc, den, .. } = &*scratch;
+        let Scratch {
+            acc, den, share, ..
+        } = &*scratch;
         for (c, out) in rows.iter_mut().enumerate() {
             let plane = &s.values[c];
             for r in 0..n {
                 let y = (y0 + r) as isize;
                 let own = &s.row(plane, y)[PAD + x0..][..tw];
-                let at = (y0 + r) * width + x0;
-                let q = &centre.texture[at..][..tw];
                 let o = &mut out[r * width + x0..][..tw];
-                let (a, d) = (&acc[c][r * TILE..][..tw], &den[r * TILE..][..tw]);
-                for ((((o, &v), &a), &d), &q) in o.iter_mut().zip(own).zip(a).zip(d).zip(q) {
+                let at = r * TILE;
+                let (a, d, t) = (&acc[c][at..][..tw], &den[at..][..tw], &share[at..][..tw]);
+                for ((((o, &v), &a), &d), &t) in o.iter_mut().zip(own).zip(a).zip(d).zip(t) {
                     // the centre weighs 1
                     let mean = (a + v) / (d + 1.0);
-                    *o = v + (1.0 - ramp(q, TEXTURE_FROM, TEXTURE_FULL)) * (mean - v);
+                    *o = v + t * (mean - v);
                 }
             }
         }
@@ -277,6 +272,7 @@ fn filter_tile(
         factor,
         den,
         acc,
+        ..
     } = scratch;
     let row = &mut row[..tw + 2 * PATCH];
     acc.iter_mut().for_each(|p| p[..n * TILE].fill(0.0));

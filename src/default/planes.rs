@@ -93,6 +93,32 @@ impl Padded {
     }
 }
 
+/// `f` of every sample of `plane` (`width × height`, `width` ≥ 1), with `pad` samples on
+/// every side repeating the edge: `height + 2·pad` rows of `width + 2·pad`, made in
+/// parallel rows (each row's values are the same whatever the thread count).
+pub(crate) fn edge_replicated(
+    plane: &[f32],
+    width: usize,
+    height: usize,
+    pad: usize,
+    f: impl Fn(f32) -> f32 + Sync,
+) -> Vec<f32> {
+    let stride = width + 2 * pad;
+    let mut d = vec![0f32; stride * (height + 2 * pad)];
+    d.par_chunks_exact_mut(stride)
+        .enumerate()
+        .for_each(|(yy, row)| {
+            let y = (yy as isize - pad as isize).clamp(0, height as isize - 1);
+            let src = &plane[y as usize * width..][..width];
+            let inside = &mut row[pad..][..width];
+            inside.iter_mut().zip(src).for_each(|(o, &v)| *o = f(v));
+            let (first, last) = (inside[0], inside[width - 1]);
+            row[..pad].iter_mut().for_each(|v| *v = first);
+            row[pad + width..].iter_mut().for_each(|v| *v = last);
+        });
+    d
+}
+
 /// `planes` (each `width` wide) cut into bands of `rows` rows: per band, the band of
 /// every plane, in plane order, for tasks that each fill one band.
 pub(crate) fn row_bands(
