@@ -19,7 +19,8 @@
 //! ```
 //!
 //! The public API: [`denoise`] with [`Params`] and [`Preset`], [`denoise_guided`] with a
-//! renderer's [`Guides`] (albedo, normals), [`denoise_temporal`] with the [`Frame`]s
+//! renderer's [`Guides`] (albedo, normals), [`denoise_in_bands`] for a frame too large
+//! to filter whole (the same output), [`denoise_temporal`] with the [`Frame`]s
 //! around one of a sequence, [`Image`], [`io`] (PNG and OpenEXR read and
 //! write, the only code that knows file formats: [`io::read_layer`] picks the beauty of a
 //! multilayer EXR, [`io::read_passes`] its render passes), [`Method`] (awam and the four
@@ -28,6 +29,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+mod bands;
 mod baselines;
 mod color;
 mod cpu;
@@ -81,6 +83,47 @@ pub fn denoise_guided(input: &Image, guides: &Guides, params: &Params) -> Result
     }
 }
 
+/// [`denoise_guided`] a band of `rows` rows at a time: the same output, bit for bit, for
+/// any `rows` (at least 1), in working memory that follows `rows` plus twice
+/// [`band_halo`] rather than the frame's height. Each band is filtered with the
+/// [`band_halo`] rows above and below it that its pixels read, so smaller bands redo more
+/// work: this is for frames whose working planes would not fit whole (a 16384×16384
+/// frame). The default preset first measures its image-wide statistics (exposure, noise
+/// correlation and, with render passes, the median noise level) on the whole frame, band
+/// by band. Fails as [`denoise_guided`] does, and for `rows` = 0.
+pub fn denoise_in_bands(
+    input: &Image,
+    guides: &Guides,
+    params: &Params,
+    rows: usize,
+) -> Result<Denoised> {
+    params.validate()?;
+    guides.check(input.width, input.height)?;
+    if rows == 0 {
+        return Err(Error::InvalidParameter(
+            "a band needs at least one row".into(),
+        ));
+    }
+    if rows >= input.height {
+        return denoise_guided(input, guides, params);
+    }
+    match params.preset {
+        Preset::Paper => {
+            let bands = bands::bands(input.height, rows, bands::halo(params));
+            bands::assemble(input, &Guides::NONE, &bands, 0, |image, _| {
+                paper::run(image, params)
+            })
+        }
+        Preset::Default => default::bands::run(input, guides, params, rows),
+    }
+}
+
+/// How many rows above and below its own each band of [`denoise_in_bands`] reads under
+/// `params`: how far the change of one sample can travel (docs/algorithm.md 3.7).
+pub fn band_halo(params: &Params) -> usize {
+    bands::halo(params)
+}
+
 /// One frame of a sequence made ready for temporal filtering ([`denoise_temporal`]): the
 /// default preset's stages up to its second pass, which reads this frame's samples when
 /// it filters this frame or one near it.
@@ -105,7 +148,7 @@ impl Frame {
             ));
         }
         Ok(Frame {
-            prepared: default::prepare(input, guides, params)?,
+            prepared: default::prepare(input, guides, params, None)?,
             guides: guides.clone(),
             params: *params,
         })

@@ -56,21 +56,45 @@ pub(crate) fn noise_gain(rho: f32) -> f32 {
 /// sample count), Mitsuba's default Gaussian pixel filter, which spreads each sample over
 /// about 3×3 pixels and damps the stride-one differences, 1.22–1.28.
 pub(crate) fn noise_correlation(z: &[Vec<f32>], width: usize, height: usize) -> f32 {
-    const MARGIN: usize = 2;
+    correlation_of(&sampled_energies(z, width, height, 0, 0..height))
+}
+
+/// Distance of the sampled pixels from every border: their energies reach two pixels out.
+const MARGIN: usize = 2;
+
+/// The (E1, E2) pairs of [`noise_correlation`] of a frame `height` rows high whose rows
+/// `top..` the planes `z` (`width` wide) hold, at the sampled pixels of its `rows`, in
+/// raster order: the whole frame's are those of its bands, one after the other, as long as
+/// each band's planes hold the two rows around its own.
+pub(crate) fn sampled_energies(
+    z: &[Vec<f32>],
+    width: usize,
+    height: usize,
+    top: usize,
+    rows: std::ops::Range<usize>,
+) -> Vec<(f32, f32)> {
     if width < 2 * MARGIN + 1 || height < 2 * MARGIN + 1 {
-        return 1.0;
+        return Vec::new();
     }
     let step = sample_step(width - 2 * MARGIN, height - 2 * MARGIN);
-    // (E1, E2) of every sampled pixel, in raster order
-    let pairs: Vec<(f32, f32)> = (MARGIN..height - MARGIN)
+    (MARGIN..height - MARGIN)
         .into_par_iter()
         .step_by(step)
+        .filter(|y| rows.contains(y))
         .flat_map_iter(|y| {
             (MARGIN..width - MARGIN)
                 .step_by(step)
-                .map(move |x| directional_energies(z, width, x, y))
+                .map(move |x| directional_energies(z, width, x, y - top))
         })
-        .collect();
+        .collect()
+}
+
+/// [`noise_correlation`] from the energies of its sampled pixels ([`sampled_energies`]):
+/// 1 without any.
+pub(crate) fn correlation_of(pairs: &[(f32, f32)]) -> f32 {
+    if pairs.is_empty() {
+        return 1.0;
+    }
     let keep = (pairs.len() / 2).max(1);
     let mut keys: Vec<f32> = pairs.par_iter().map(|p| p.0 + p.1).collect();
     let (_, &mut edge, _) = keys.select_nth_unstable_by(keep - 1, f32::total_cmp);

@@ -84,23 +84,23 @@ impl Features {
     }
 
     /// The feature planes of `guides` for a `width × height` frame of `channels` colour
-    /// channels with a border of `pad`, whose median noise level (in z units) is `noise`.
+    /// channels with a border of `pad`, whose median noise level (in z units) is `noise`;
+    /// whether the albedo carries information is `carries` if given (a band of a frame
+    /// takes the whole frame's, [`carries`]), else found from its `spread`.
     pub(crate) fn new(
         guides: &Guides,
         (width, height, channels): (usize, usize, usize),
         pad: usize,
         noise: f32,
         spread: Option<&[f32]>,
+        carries: Option<bool>,
     ) -> Features {
         let mut planes = Vec::new();
         let mut target = Vec::new();
         let mut albedo_clamped = 0;
         let mut albedo_scale = None;
         if let Some(albedo) = &guides.albedo {
-            albedo_clamped = albedo
-                .par_iter()
-                .map(|p| p.iter().filter(|v| !(0.0..=1.0).contains(*v)).count())
-                .sum();
+            albedo_clamped = clamped(albedo);
             let scale = (ALBEDO_PER_NOISE * noise).clamp(ALBEDO_MIN, ALBEDO_MAX);
             albedo_scale = Some(scale);
             let inv = 1.0 / scale;
@@ -135,10 +135,8 @@ impl Features {
         // an albedo carries information if its spread reaches the loosening's full
         // strength somewhere: on at least one pixel in WIDE_CARRIES (a pass of one value
         // everywhere, a placeholder, reaches it nowhere)
-        let albedo_carries = spread.is_some_and(|s| {
-            let edges = s.par_iter().filter(|&&v| v >= LOOSEN_SPREAD).count();
-            edges * WIDE_CARRIES >= s.len() && edges > 0
-        });
+        let albedo_carries = spread
+            .is_some_and(|s| carries.unwrap_or_else(|| self::carries(edge_pixels(s), s.len())));
         Features {
             planes,
             albedo_clamped,
@@ -310,6 +308,27 @@ const LOOSEN_SPREAD: f32 = 0.1;
 /// The wide pass (4.4) runs if at least one pixel in this many has an albedo spread of
 /// [`LOOSEN_SPREAD`] or more.
 const WIDE_CARRIES: usize = 1000;
+
+/// How many samples of the `albedo` planes lie outside [0, 1] (and are clamped).
+pub(crate) fn clamped(albedo: &[Vec<f32>]) -> usize {
+    albedo
+        .par_iter()
+        .map(|p| p.iter().filter(|v| !(0.0..=1.0).contains(*v)).count())
+        .sum()
+}
+
+/// How many pixels of an albedo's `spread` ([`albedo_spread`]) reach the loosening's full
+/// strength: summed over the bands of a frame, the whole frame's.
+pub(crate) fn edge_pixels(spread: &[f32]) -> usize {
+    spread.par_iter().filter(|&&v| v >= LOOSEN_SPREAD).count()
+}
+
+/// Whether an albedo carries information: its spread reaches the loosening's full strength
+/// on `edges` of its `pixels`, at least one in [`WIDE_CARRIES`] (a pass of one value
+/// everywhere, a placeholder, reaches it nowhere).
+pub(crate) fn carries(edges: usize, pixels: usize) -> bool {
+    edges * WIDE_CARRIES >= pixels && edges > 0
+}
 
 /// Divides the passes' `1 / (σ_I · level)` by a pixel's σ_I multiplier `mₚ = 1 + (m − 1) ·
 /// min(1, spread / LOOSEN_SPREAD)`, `m` that of a frame of median noise level `noise`

@@ -18,6 +18,7 @@
 //! [`planes`] and [`sort`] hold what several stages share.
 
 mod albedo;
+pub(crate) mod bands;
 mod correlation;
 mod detail;
 mod energy;
@@ -86,7 +87,7 @@ const FIRST_GUIDE_RADIUS: usize = 1;
 /// Runs the default preset with `p` (already validated) on every colour channel of `input`
 /// (alpha untouched).
 pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised> {
-    let frame = prepare(input, guides, p)?;
+    let frame = prepare(input, guides, p, None)?;
     finish(input, &frame, p)
 }
 
@@ -141,8 +142,14 @@ impl Prepared {
     }
 }
 
-/// Stages 3.1–3.5's first pass of `input`, with `p` (already validated).
-pub(crate) fn prepare(input: &Image, guides: &Guides, p: &Params) -> Result<Prepared> {
+/// Stages 3.1–3.5's first pass of `input`, with `p` (already validated): with the
+/// image-wide statistics `given`, or its own.
+pub(crate) fn prepare(
+    input: &Image,
+    guides: &Guides,
+    p: &Params,
+    given: Option<&Globals>,
+) -> Result<Prepared> {
     let nc = input.color.len();
     if !(1..=4).contains(&nc) {
         return Err(Error::Unsupported(format!(
@@ -151,8 +158,51 @@ pub(crate) fn prepare(input: &Image, guides: &Guides, p: &Params) -> Result<Prep
     }
     let pad = p.max_window / 2;
     // 3.1: linear ÷ exposure, padded for the passes, and z = √ of it
-    let (space, entered) = Working::enter(input, pad, p.kappa);
-    prepare_working(space, entered, guides, p, false)
+    let (space, entered) = Working::enter(input, pad, p.kappa, given.map(|g| g.scale));
+    prepare_working(space, entered, guides, p, false, given)
+}
+
+/// The statistics the default preset takes over the whole image (docs/algorithm.md 3.7):
+/// a frame filtered in bands ([`bands`]) measures them on the whole frame and gives them
+/// to every band, so that each band's stages work as the whole frame's do.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Globals {
+    /// The exposure scale (3.1).
+    pub(crate) scale: f32,
+    /// The noise correlation (3.2).
+    pub(crate) rho: f32,
+    /// The median noise level the render passes' scales follow (4.1); unused without them.
+    pub(crate) noise: f32,
+    /// Whether the albedo carries information (4.4); unused without one.
+    pub(crate) albedo_carries: bool,
+}
+
+/// The firefly stage (3.3, not for an `accumulated` image) and the noise level (3.4) of
+/// working planes `linear` and their `z` (`w × h`) at noise correlation `rho`: the firefly
+/// mask, the sparks (with their values before the stage) and `1 / (σ_I · level)`.
+fn cleaned(
+    linear: &mut [Padded],
+    z: &mut [Vec<f32>],
+    (w, h): (usize, usize),
+    p: &Params,
+    rho: f32,
+    accumulated: bool,
+) -> (Vec<u8>, Vec<firefly::Spark>, Vec<f32>) {
+    // 3.3: a wide pixel filter spreads fireflies into blobs, so the blob test comes in with
+    // the correlation
+    let (k, blobs) = (p.firefly_k as f32, correlation::blob_weight(rho));
+    // an accumulation (section 5) is of frames whose fireflies were replaced already; a
+    // second replacement takes real light from the frames' mean (0.1 dB on both fixture
+    // shots, and more flicker)
+    let (firefly_mask, sparks) = if accumulated {
+        (vec![0u8; w * h], Vec::new())
+    } else {
+        firefly::replace_fireflies(linear, z, w, h, k, blobs)
+    };
+    // 3.4: ... and damps the stride-one differences the noise level is measured by
+    let gain = correlation::noise_gain(rho);
+    let inv_sigma = noise::inverse_noise_sigma(z, w, h, p.sigma_i as f32, gain);
+    (firefly_mask, sparks, inv_sigma)
 }
 
 /// Stages 3.2–3.5's first pass of an image already in the working `space`; of an
@@ -163,23 +213,15 @@ fn prepare_working(
     guides: &Guides,
     p: &Params,
     accumulated: bool,
+    given: Option<&Globals>,
 ) -> Result<Prepared> {
     let (mut linear, mut z) = (entered.linear, entered.z);
     let (w, h) = (linear[0].width, linear[0].height);
     let (nc, pad) = (linear.len(), linear[0].pad);
     // 3.2: one number for the whole image
-    let rho = correlation::noise_correlation(&z, w, h);
-    // 3.3: a wide pixel filter spreads fireflies into blobs, so the blob test comes in with
-    // the correlation
-    let (k, blobs) = (p.firefly_k as f32, correlation::blob_weight(rho));
-    // an accumulation (section 5) is of frames whose fireflies were replaced already; a
-    // second replacement takes real light from the frames' mean (0.1 dB on both fixture
-    // shots, and more flicker)
-    let (firefly_mask, sparks) = if accumulated {
-        (vec![0u8; w * h], Vec::new())
-    } else {
-        firefly::replace_fireflies(&mut linear, &mut z, w, h, k, blobs)
-    };
+    let rho = given.map_or_else(|| correlation::noise_correlation(&z, w, h), |g| g.rho);
+    let (firefly_mask, sparks, mut inv_sigma) =
+        cleaned(&mut linear, &mut z, (w, h), p, rho, accumulated);
     // 3.3: what the stage took from each firefly, given back where they gather
     let taken: Vec<(usize, Vec<f32>)> = sparks
         .iter()
@@ -203,22 +245,29 @@ fn prepare_working(
             )
         })
         .collect();
-    // 3.4: ... and damps the stride-one differences the noise level is measured by
-    let gain = correlation::noise_gain(rho);
-    let mut inv_sigma = noise::inverse_noise_sigma(&z, w, h, p.sigma_i as f32, gain);
     // 4: the render passes as feature planes of the second pass, scaled by the noise; where
     // they guard the edges, the colour term may be looser
     let features = if !guides.has_features() {
         Features::none()
     } else {
-        let noise = features::median_noise(&inv_sigma, p.sigma_i as f32);
+        let noise = given.map_or_else(
+            || features::median_noise(&inv_sigma, p.sigma_i as f32),
+            |g| g.noise,
+        );
         let spread = guides.albedo.as_ref().map(|albedo| {
             // the loosening needs an albedo edge within the window the second pass reads
             let spread = features::albedo_spread(albedo, w, h, p.max_window / 2);
             features::loosen(&mut inv_sigma, noise, p.sigma_i as f32, &spread);
             spread
         });
-        Features::new(guides, (w, h, nc), pad, noise, spread.as_deref())
+        Features::new(
+            guides,
+            (w, h, nc),
+            pad,
+            noise,
+            spread.as_deref(),
+            given.map(|g| g.albedo_carries),
+        )
     };
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
@@ -507,7 +556,7 @@ pub(crate) fn finish_temporal(
         normal,
         motion: None,
     };
-    let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true)?;
+    let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true, None)?;
     // pass 3 (3.5) gives way where the centre frame alone shows texture: with a measure
     // of the accumulation's own (its first pass's two results against its own noise
     // level) the still Mitsuba shot lost 0.14 and 0.21 dB at --temporal 2 and 4 against

@@ -824,7 +824,7 @@ mod tests {
                 transfer: Transfer::Linear,
             };
             let g = guides(seed);
-            (super::super::prepare(&image, &g, &p).unwrap(), g)
+            (super::super::prepare(&image, &g, &p, None).unwrap(), g)
         };
         let ((c, cg), (a, ag), (b, bg)) = (frame(1), frame(2), frame(3));
         let flat = |g: &Guides| -> Vec<Vec<f32>> {

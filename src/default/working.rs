@@ -41,36 +41,20 @@ pub(crate) struct Entered {
 
 impl Working {
     /// Takes `input` into the working space, its planes padded by `pad` (`κ` kept for
-    /// [`Working::to_power`] and the inverses).
-    pub(crate) fn enter(input: &Image, pad: usize, kappa: f64) -> (Working, Entered) {
+    /// [`Working::to_power`] and the inverses), divided by the exposure `scale` if given (a
+    /// band of a frame takes the whole frame's), else by `input`'s own.
+    pub(crate) fn enter(
+        input: &Image,
+        pad: usize,
+        kappa: f64,
+        scale: Option<f32>,
+    ) -> (Working, Entered) {
         let (w, h) = (input.width, input.height);
         let n = w * h;
-        // Linear values (PNG decoded, which can hold neither NaN nor negatives; EXR
-        // cleaned), padded for the passes.
-        let mut counts = Counts::default();
-        let mut lin: Vec<Padded> = input
-            .color
-            .iter()
-            .map(|plane| {
-                let mut clean = Vec::new();
-                let plane = if is_clean(plane) {
-                    plane
-                } else {
-                    clean.resize(n, 0f32);
-                    counts += sanitize(plane, w, h, SANITIZE_WINDOW, &mut clean);
-                    &clean
-                };
-                match input.transfer {
-                    Transfer::Srgb255 => {
-                        Padded::map(plane, w, h, pad, |v| srgb_to_linear(v / 255.0))
-                    }
-                    Transfer::Linear => Padded::map(plane, w, h, pad, |v| v),
-                }
-            })
-            .collect();
+        let (mut lin, counts) = linear_planes(input, pad);
         // Exposure: a power of two, so that the division is exact and 2^k·input gives the
         // same work bit for bit.
-        let s = exposure_scale(&lin);
+        let s = scale.unwrap_or_else(|| exposure_scale(&lin));
         let mut z: Vec<Vec<f32>> = Vec::with_capacity(lin.len());
         for plane in lin.iter_mut() {
             let mut zp = vec![0f32; n];
@@ -157,6 +141,34 @@ impl Working {
     }
 }
 
+/// The linear values of `input`'s colour planes (PNG decoded, which can hold neither NaN
+/// nor negatives; EXR cleaned by [`sanitize`]), padded by `pad`, with what the cleaning
+/// changed.
+pub(crate) fn linear_planes(input: &Image, pad: usize) -> (Vec<Padded>, Counts) {
+    let (w, h) = (input.width, input.height);
+    let n = w * h;
+    let mut counts = Counts::default();
+    let lin = input
+        .color
+        .iter()
+        .map(|plane| {
+            let mut clean = Vec::new();
+            let plane = if is_clean(plane) {
+                plane
+            } else {
+                clean.resize(n, 0f32);
+                counts += sanitize(plane, w, h, SANITIZE_WINDOW, &mut clean);
+                &clean
+            };
+            match input.transfer {
+                Transfer::Srgb255 => Padded::map(plane, w, h, pad, |v| srgb_to_linear(v / 255.0)),
+                Transfer::Linear => Padded::map(plane, w, h, pad, |v| v),
+            }
+        })
+        .collect();
+    (lin, counts)
+}
+
 /// The exposure: the power of two nearest below the median of the positive samples of all
 /// colour planes (1 if there are none), that is 2^e for the f32 exponent e of the median.
 ///
@@ -168,15 +180,18 @@ impl Working {
 /// median lies within that many ranks of a power of two. (The mean it replaces was moved
 /// to any power of two by a single sample.) Clamped to 2^±120.
 pub(crate) fn exposure_scale(planes: &[Padded]) -> f32 {
-    let hist = planes
-        .iter()
-        .flat_map(|p| p.rows())
-        .collect::<Vec<&[f32]>>()
-        .into_par_iter()
+    let rows: Vec<&[f32]> = planes.iter().flat_map(|p| p.rows()).collect();
+    scale_of(&exposure_histogram(&rows))
+}
+
+/// How many positive samples of `rows` fall in each of the 256 values of the f32 exponent
+/// field: [`exposure_scale`]'s histogram, which adds up over the bands of a frame.
+pub(crate) fn exposure_histogram(rows: &[&[f32]]) -> [u64; 256] {
+    rows.par_iter()
         .fold(
             || [0u64; 256],
             |mut h, row| {
-                for &v in row {
+                for &v in row.iter() {
                     if v > 0.0 {
                         h[(v.to_bits() >> 23) as usize & 0xff] += 1;
                     }
@@ -190,7 +205,11 @@ pub(crate) fn exposure_scale(planes: &[Padded]) -> f32 {
                 a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
                 a
             },
-        );
+        )
+}
+
+/// [`exposure_scale`] from its histogram ([`exposure_histogram`]).
+pub(crate) fn scale_of(hist: &[u64; 256]) -> f32 {
     let n: u64 = hist.iter().sum();
     if n == 0 {
         return 1.0;
