@@ -169,7 +169,9 @@ pub struct LimitArgs {
     pub max_pixels: u64,
     /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
     /// machine (or the cgroup of a farm task) has available]. A frame that would need more
-    /// is refused before it is decoded; frames in a batch run side by side only while they fit.
+    /// is denoised in bands of rows that fit (the same output, more time; not with
+    /// --temporal), or refused before it is decoded if not even that fits; frames in a
+    /// batch run side by side only while they fit.
     #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
     pub max_memory: Option<u64>,
 }

@@ -264,14 +264,30 @@ const WIDE_GUARD_PLANES: u64 = 6;
 /// See [`WIDE_GUARD_PLANES`].
 const WIDE_PLANES_PER_CHANNEL: u64 = 3;
 
+/// What a frame needs at its peak, and how it is filtered to stay within the memory limit.
+struct Need {
+    bytes: u64,
+    pixels: u64,
+    /// `Some(rows)`: the frame is filtered in bands of that many rows
+    /// ([`crate::denoise_in_bands`]), its working planes being too large whole.
+    band_rows: Option<usize>,
+}
+
 /// What a frame needs at its peak: its decoded file, the filter's working planes, and a
-/// fixed allowance for the program itself.
-fn frame_need(job: &Job, method: &Method, args: &DenoiseArgs) -> anyhow::Result<(u64, u64)> {
+/// fixed allowance for the program itself. When that is more than `max_memory`, AWAM-MC
+/// (either preset) filters it in the tallest bands of rows that fit.
+fn frame_need(
+    job: &Job,
+    method: &Method,
+    args: &DenoiseArgs,
+    max_memory: u64,
+) -> anyhow::Result<Need> {
     let fp = io::footprint_layer(&job.item.input, args.passes.layer.as_deref())
         .with_context(|| format!("can't read {}", job.item.input.display()))?;
     let pixels = fp.width as u64 * fp.height as u64;
     let planes = fp.color_channels as u64 + u64::from(fp.has_alpha);
-    let pass_planes = if uses_passes(method) && args.passes.may_read() {
+    let passes = uses_passes(method) && args.passes.may_read();
+    let pass_planes = if passes {
         PASS_PLANES
             + WIDE_GUARD_PLANES
             + WIDE_PLANES_PER_CHANNEL * fp.color_channels as u64
@@ -279,14 +295,61 @@ fn frame_need(job: &Job, method: &Method, args: &DenoiseArgs) -> anyhow::Result<
     } else {
         0
     };
-    let need = fp
-        .decoded_bytes
-        .saturating_add(pixels.saturating_mul(4 * planes * working_planes(method)))
-        .saturating_add(pixels.saturating_mul(4 * pass_planes))
-        .saturating_add(pixels.saturating_mul(2))
-        .saturating_add(PROGRAM_BYTES);
-    Ok((need, pixels))
+    // per pixel: the working planes, the passes', and the two masks
+    let per_pixel = (4 * planes * working_planes(method))
+        .saturating_add(4 * pass_planes)
+        .saturating_add(2);
+    let fixed = fp.decoded_bytes.saturating_add(PROGRAM_BYTES);
+    let whole = fixed.saturating_add(pixels.saturating_mul(per_pixel));
+    let params = match method {
+        Method::Awam(p) if whole > max_memory && args.temporal == 0 => p,
+        _ => {
+            return Ok(Need {
+                bytes: whole,
+                pixels,
+                band_rows: None,
+            })
+        }
+    };
+    // In bands: what reading holds, the whole frame's output planes, masks, render passes
+    // (and with them the noise levels), and either one band's working planes with its
+    // halo or, once the input's planes are freed, what writing takes
+    let width = fp.width as u64;
+    let beauty = pixels.saturating_mul(4 * planes);
+    let frame_wide = (4 * planes).saturating_add(2).saturating_add(if passes {
+        4 * (BANDED_PASS_PLANES + 1)
+    } else {
+        0
+    });
+    let fixed = fp
+        .held_bytes
+        .saturating_add(PROGRAM_BYTES)
+        .saturating_add(pixels.saturating_mul(frame_wide));
+    // a band's rows also come as a copy of the input's and go as the band's own result (a
+    // float plane per channel each), and the default preset's working planes are a plane
+    // per channel more than `working_planes` counts (measured: 7680x4320 RGB whole, 74
+    // bytes a pixel besides the input and the masks), which the whole frame's estimate
+    // covers with the write it counts beside them
+    let per_row = width
+        .saturating_mul(per_pixel.saturating_add(12 * planes))
+        .max(1);
+    let halo = 2 * crate::band_halo(params) as u64;
+    let writing = fp.write_bytes.saturating_sub(beauty);
+    let banded =
+        |rows: u64| fixed.saturating_add(writing.max((rows + halo).saturating_mul(per_row)));
+    // bands as tall as fit in all but a 32nd of the limit: the allocator's own share
+    let room = (max_memory - max_memory / 32).saturating_sub(fixed) / per_row;
+    let rows = room.saturating_sub(halo).clamp(1, fp.height.max(1) as u64);
+    Ok(Need {
+        bytes: banded(rows),
+        pixels,
+        band_rows: Some(rows as usize),
+    })
 }
+
+/// Float planes of the render passes a frame in bands holds whole: albedo and normal as
+/// read, and depth.
+const BANDED_PASS_PLANES: u64 = 7;
 
 /// Memory the program takes before any frame (code, thread stacks, buffers).
 const PROGRAM_BYTES: u64 = 32 << 20;
@@ -403,9 +466,9 @@ fn deliver(job: &Job, loaded: &mut Loaded, result: crate::Denoised) -> anyhow::R
     // the beauty's channel group, when it is not the bare R, G, B
     let layout = match &decoded.source {
         io::Source::Exr(s) if !s.beauty_name().is_empty() => {
-            format!("{} {}", s.beauty_name(), decoded.image.layout_name())
+            format!("{} {}", s.beauty_name(), result.image.layout_name())
         }
-        _ => decoded.image.layout_name(),
+        _ => result.image.layout_name(),
     };
     Ok((result.summary, layout, notes, loaded.passes.used.clone()))
 }
@@ -430,18 +493,36 @@ fn run_job(
     method: &Method,
     args: &DenoiseArgs,
     limits: &io::Limits,
-    memory: u64,
+    need: &Need,
 ) -> Status {
     if args.skip_existing && finished(job, limits, args.passes.layer.as_deref()) {
         return Status::Skipped;
     }
     let start = Instant::now();
+    // A frame in bands was checked against the limit from its header, reading and writing
+    // included (the reader's own check counts the write beside the whole frame's planes)
+    let banded = io::Limits {
+        max_bytes: u64::MAX,
+        ..*limits
+    };
+    let read_limits = if need.band_rows.is_some() {
+        &banded
+    } else {
+        limits
+    };
     let result = (|| -> anyhow::Result<Outcome> {
-        let mut loaded = load(&job.item, method, args, limits)?;
+        let mut loaded = load(&job.item, method, args, read_limits)?;
         let image = &loaded.decoded.image;
-        let result = match method {
-            Method::Awam(params) => crate::denoise_guided(image, &loaded.passes.guides, params)?,
-            baseline => {
+        let guides = &loaded.passes.guides;
+        let result = match (method, need.band_rows) {
+            (Method::Awam(params), Some(rows)) if rows < image.height => {
+                loaded.notes.push(format!(
+                    "filtered in bands of {rows} rows to fit the memory limit (the same output, more time)"
+                ));
+                crate::denoise_in_bands(image, guides, params, rows)?
+            }
+            (Method::Awam(params), _) => crate::denoise_guided(image, guides, params)?,
+            (baseline, _) => {
                 let image = baseline.apply(image)?;
                 let report = crate::Summary {
                     width: image.width,
@@ -456,9 +537,14 @@ fn run_job(
                 }
             }
         };
+        // the input's planes and passes are not written (the file's own channels are):
+        // freed before the output is converted for writing
+        loaded.decoded.image.color = Vec::new();
+        loaded.decoded.image.alpha = None;
+        loaded.passes.guides = crate::Guides::NONE;
         deliver(job, &mut loaded, result)
     })();
-    status_of(result, start, memory)
+    status_of(result, start, need.bytes)
 }
 
 /// Runs the batch's frames each on its own, several at a time as memory allows, into
@@ -482,19 +568,20 @@ fn spatial(
     };
     rayon::in_place_scope(|scope| {
         for (index, (job, slot)) in jobs.iter().zip(slots).enumerate() {
-            let need = frame_need(job, method, args).and_then(|(need, pixels)| {
-                if need > max_memory {
+            let need = frame_need(job, method, args, max_memory).and_then(|need| {
+                if need.bytes > max_memory {
+                    let how = if need.band_rows.is_some() { ", even in bands of one row" } else { "" };
                     Err(anyhow::anyhow!(
-                        "can't denoise {}: it needs about {} of memory, more than {} ({memory_source}; set --max-memory to change it)",
+                        "can't denoise {}: it needs about {} of memory{how}, more than {} ({memory_source}; set --max-memory to change it)",
                         job.item.input.display(),
-                        crate::error::human_bytes(need),
+                        crate::error::human_bytes(need.bytes),
                         crate::error::human_bytes(max_memory)
                     ))
                 } else {
-                    Ok((need, pixels))
+                    Ok(need)
                 }
             });
-            let (need, pixels) = match need {
+            let need = match need {
                 Ok(n) => n,
                 Err(e) => {
                     // a skipped frame is not read, so it needs no memory
@@ -510,11 +597,13 @@ fn spatial(
                     continue;
                 }
             };
-            let grant = budget.acquire(need, pixels >= LARGE_FRAME as u64);
+            // a frame in bands runs alone: its bands are as tall as the whole limit allows
+            let alone = need.pixels >= LARGE_FRAME as u64 || need.band_rows.is_some();
+            let grant = budget.acquire(need.bytes, alone);
             let (budget, reporter, method, limits) = (&budget, reporter, method, limits);
             scope.spawn(move |_| {
                 reporter.start(index);
-                let status = run_job(job, method, args, limits, need);
+                let status = run_job(job, method, args, limits, &need);
                 budget.release(grant);
                 reporter.frame(index, job, &status, method);
                 *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(status);

@@ -442,6 +442,8 @@ fn footprint_of(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Footp
         color_channels,
         has_alpha,
         decoded_bytes,
+        held_bytes: (stored - beauty_stored.min(stored)).saturating_add(beauty_f32),
+        write_bytes: beauty_stored.saturating_add(overhead),
     })
 }
 

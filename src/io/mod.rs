@@ -161,6 +161,12 @@ pub struct Footprint {
     /// stored, for a PNG the decoded buffer, plus the float planes of the beauty image),
     /// plus what [`write()`] needs on top to write the same file back.
     pub decoded_bytes: u64,
+    /// What [`read`] still holds once it is done: the beauty as float planes, and for an
+    /// EXR every other channel as stored.
+    pub held_bytes: u64,
+    /// What [`write()`] needs beyond the image it is given and what [`read`] still holds:
+    /// the beauty converted back to its stored type and the blocks (or stream) in flight.
+    pub write_bytes: u64,
 }
 
 /// What the process may still allocate: the kernel's `MemAvailable`, lowered by the

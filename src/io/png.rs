@@ -52,6 +52,8 @@ fn footprint_of(decoder: &PngDecoder<BufReader<File>>) -> Footprint {
         color_channels: if color.has_color() { 3 } else { 1 },
         has_alpha: color.has_alpha(),
         decoded_bytes,
+        held_bytes: planes,
+        write_bytes: decoded_bytes - raw - planes,
     }
 }
 

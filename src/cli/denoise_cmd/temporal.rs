@@ -99,10 +99,11 @@ pub(super) fn run(
             set(Status::Skipped);
             continue;
         }
-        let need = match frame_need(job, method, args) {
+        // (whole frames: temporal filtering does not work in bands)
+        let need = match frame_need(job, method, args, u64::MAX) {
             // the frames in flight, and as many working copies: each neighbour moved onto
             // the frame, and the frame's accumulation
-            Ok((need, _)) => need.saturating_mul(2 * places.len() as u64),
+            Ok(need) => need.bytes.saturating_mul(2 * places.len() as u64),
             Err(e) => {
                 set(Status::Failed(format!("{e:#}")));
                 continue;
