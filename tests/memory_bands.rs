@@ -87,7 +87,10 @@ fn a_frame_too_large_for_the_limit_is_filtered_in_bands_within_it() {
         "estimate {estimate} above the limit {limit}"
     );
     let peak = children_peak_rss();
-    assert!(peak <= estimate, "peak RSS {peak} above the estimate {estimate}");
+    assert!(
+        peak <= estimate,
+        "peak RSS {peak} above the estimate {estimate}"
+    );
 
     // the whole frame's output, bit for bit
     let whole = awam::denoise(&image, &awam::Params::DEFAULT).unwrap().image;
