@@ -9,6 +9,9 @@ use awam::{io, Guides, Image, Params};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::path::PathBuf;
 
+mod common;
+use common::tiled;
+
 fn fixture(name: &str) -> Image {
     let scene = name.split('_').next().unwrap();
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -16,29 +19,6 @@ fn fixture(name: &str) -> Image {
         .join(scene)
         .join(name);
     io::read(&p, u64::MAX).unwrap().image
-}
-
-/// A `w x h` frame made by mirroring `src` (so there are no seams of artificial edges).
-pub fn tiled(src: &Image, w: usize, h: usize) -> Image {
-    let mirror = |i: usize, n: usize| {
-        let period = 2 * n;
-        let j = i % period;
-        if j < n {
-            j
-        } else {
-            period - 1 - j
-        }
-    };
-    let color = src
-        .color
-        .iter()
-        .map(|p| {
-            (0..w * h)
-                .map(|i| p[mirror(i / w, src.height) * src.width + mirror(i % w, src.width)])
-                .collect()
-        })
-        .collect();
-    Image::new(w, h, color, None, src.transfer).unwrap()
 }
 
 fn pools() -> Vec<(usize, rayon::ThreadPool)> {

@@ -11,32 +11,13 @@
 //! criterion times a function in this process, and what this measures is a whole other
 //! process, reading and writing included.
 
-use awam::{io, Image};
+use awam::io;
+
+mod common;
+use common::tiled;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
-
-/// A `w × h` frame made by mirroring `src` (no artificial edges at the seams).
-fn tiled(src: &Image, w: usize, h: usize) -> Image {
-    let mirror = |i: usize, n: usize| {
-        let j = i % (2 * n);
-        if j < n {
-            j
-        } else {
-            2 * n - 1 - j
-        }
-    };
-    let color = src
-        .color
-        .iter()
-        .map(|p| {
-            (0..w * h)
-                .map(|i| p[mirror(i / w, src.height) * src.width + mirror(i % w, src.width)])
-                .collect()
-        })
-        .collect();
-    Image::new(w, h, color, None, src.transfer).unwrap()
-}
 
 /// What the children waited for so far used: (user + system CPU seconds, peak RSS bytes).
 fn children_usage() -> (f64, u64) {

@@ -3,18 +3,7 @@
 
 mod common;
 use awam::io;
-use common::{awam, expect_code, fixture};
-
-/// Peak resident memory of the largest child process waited for so far, in bytes.
-fn children_peak_rss() -> u64 {
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: getrusage fills the struct it is given and keeps no pointer to it.
-    assert_eq!(
-        unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) },
-        0
-    );
-    usage.ru_maxrss as u64 * 1024
-}
+use common::{awam, children_peak_rss, expect_code, tiled_fixture};
 
 #[test]
 fn the_memory_estimate_covers_the_real_peak() {
@@ -24,21 +13,7 @@ fn the_memory_estimate_covers_the_real_peak() {
     let d = tempfile::tempdir().unwrap();
     let big = d.path().join("big.exr");
     // a 2048x1536 float frame: the cornell render tiled 8x8
-    let src = io::read(&fixture("cornell", "cornell_0016spp.exr"), u64::MAX).unwrap();
-    let (w, h) = (src.image.width * 8, src.image.height * 8);
-    let tile = |p: &Vec<f32>| -> Vec<f32> {
-        (0..w * h)
-            .map(|i| p[(i / w % src.image.height) * src.image.width + i % w % src.image.width])
-            .collect()
-    };
-    let image = awam::Image::new(
-        w,
-        h,
-        src.image.color.iter().map(tile).collect(),
-        None,
-        awam::Transfer::Linear,
-    )
-    .unwrap();
+    let image = tiled_fixture("cornell", "cornell_0016spp.exr", 8);
     io::write(&big, &image, None).unwrap();
     let out = d.path().join("o.exr");
     let json = awam(&[&"denoise", &big, &"-o", &out, &"--json"]);

@@ -4,18 +4,7 @@
 
 mod common;
 use awam::io;
-use common::{awam, expect_code, fixture};
-
-/// Peak resident memory of the largest child process waited for so far, in bytes.
-fn children_peak_rss() -> u64 {
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: getrusage fills the struct it is given and keeps no pointer to it.
-    assert_eq!(
-        unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) },
-        0
-    );
-    usage.ru_maxrss as u64 * 1024
-}
+use common::{awam, children_peak_rss, expect_code, tiled_fixture};
 
 /// The number after `"key": ` in a JSON record.
 fn field(record: &str, key: &str) -> u64 {
@@ -32,22 +21,8 @@ fn a_frame_too_large_for_the_limit_is_filtered_in_bands_within_it() {
     let d = tempfile::tempdir().unwrap();
     let big = d.path().join("big.exr");
     // a 2048x1536 float frame: the checker render tiled 8x8
-    let src = io::read(&fixture("checker", "checker_0004spp.exr"), u64::MAX).unwrap();
-    let (sw, sh) = (src.image.width, src.image.height);
-    let (w, h) = (sw * 8, sh * 8);
-    let tile = |p: &Vec<f32>| -> Vec<f32> {
-        (0..w * h)
-            .map(|i| p[(i / w % sh) * sw + i % w % sw])
-            .collect()
-    };
-    let image = awam::Image::new(
-        w,
-        h,
-        src.image.color.iter().map(tile).collect(),
-        None,
-        awam::Transfer::Linear,
-    )
-    .unwrap();
+    let image = tiled_fixture("checker", "checker_0004spp.exr", 8);
+    let (w, h) = (image.width, image.height);
     io::write(&big, &image, None).unwrap();
     // a limit that not even one row fits is refused before the frame is read
     let probe = awam(&[

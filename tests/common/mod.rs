@@ -83,3 +83,37 @@ pub fn listing(dir: &Path) -> Vec<String> {
     v.sort();
     v
 }
+
+/// Peak resident memory of the largest child process waited for so far, in bytes: a test
+/// binary that runs one child alone learns that child's peak.
+pub fn children_peak_rss() -> u64 {
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: getrusage fills the struct it is given and keeps no pointer to it.
+    assert_eq!(
+        unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) },
+        0
+    );
+    usage.ru_maxrss as u64 * 1024
+}
+
+/// The fixture frame `scene/name` (its beauty) repeated `k × k` times: a large float frame.
+pub fn tiled_fixture(scene: &str, name: &str, k: usize) -> awam::Image {
+    let src = awam::io::read(&fixture(scene, name), u64::MAX)
+        .unwrap()
+        .image;
+    let (sw, sh) = (src.width, src.height);
+    let (w, h) = (sw * k, sh * k);
+    let tile = |p: &Vec<f32>| -> Vec<f32> {
+        (0..w * h)
+            .map(|i| p[(i / w % sh) * sw + i % w % sw])
+            .collect()
+    };
+    awam::Image::new(
+        w,
+        h,
+        src.color.iter().map(tile).collect(),
+        None,
+        awam::Transfer::Linear,
+    )
+    .unwrap()
+}
