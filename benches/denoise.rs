@@ -188,5 +188,46 @@ fn pipeline(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, kernels, pipeline, guided);
+/// awam's own reading and writing of a 1920x1080 float RGB EXR, uncompressed and ZIP
+/// (`io::read`, then `io::write` back into the file's own structure), with no filtering:
+/// what the whole process spends besides denoising.
+fn exr_io(c: &mut Criterion) {
+    use exr::prelude::*;
+    let hd = tiled(&fixture("checker_0016spp.exr"), 1920, 1080);
+    let dir = tempfile::tempdir().unwrap();
+    let mut g = c.benchmark_group("io");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(hd.pixels() as u64));
+    for (label, encoding) in [
+        ("read-write-1920x1080-uncompressed", Encoding::UNCOMPRESSED),
+        ("read-write-1920x1080-zip", Encoding::SMALL_LOSSLESS),
+    ] {
+        let path = dir.path().join(format!("{label}.exr"));
+        let channels = ["R", "G", "B"]
+            .iter()
+            .zip(&hd.color)
+            .map(|(name, p)| AnyChannel::new(*name, FlatSamples::F32(p.clone())))
+            .collect();
+        let layer = Layer::new(
+            (hd.width, hd.height),
+            LayerAttributes::default(),
+            encoding,
+            AnyChannels::sort(channels),
+        );
+        exr::image::Image::from_layer(layer)
+            .write()
+            .to_file(&path)
+            .unwrap();
+        let out = dir.path().join("out.exr");
+        g.bench_function(label, |b| {
+            b.iter(|| {
+                let mut decoded = io::read(&path, u64::MAX).unwrap();
+                io::write(&out, &decoded.image, Some(&mut decoded.source)).unwrap();
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, kernels, pipeline, guided, exr_io);
 criterion_main!(benches);
