@@ -149,6 +149,24 @@ fn image_wide_statistics_come_from_the_whole_frame() {
         let banded = awam::denoise_in_bands(&img, &Guides::NONE, &Params::DEFAULT, rows).unwrap();
         assert_same(&banded, &whole, &format!("synthetic, bands of {rows} rows"));
     }
+    // one channel (a gray frame) and four (no alpha) go the same way
+    for planes in [1, 4] {
+        let img = Image::new(
+            w,
+            h,
+            img.color.iter().cycle().take(planes).cloned().collect(),
+            None,
+            Transfer::Linear,
+        )
+        .unwrap();
+        let whole = awam::denoise(&img, &Params::DEFAULT).unwrap();
+        let banded = awam::denoise_in_bands(&img, &Guides::NONE, &Params::DEFAULT, 11).unwrap();
+        assert_same(
+            &banded,
+            &whole,
+            &format!("{planes} channels, bands of 11 rows"),
+        );
+    }
     // the statistics matter: the bottom half alone comes out otherwise than in the frame
     let bottom = Image::new(
         w,
