@@ -39,6 +39,28 @@ fn a_frame_too_large_for_the_limit_is_filtered_in_bands_within_it() {
     expect_code(&probe, 1);
     let probe = String::from_utf8_lossy(&probe.stdout).into_owned();
     assert!(probe.contains("even in bands of one row"), "{probe}");
+    // a file with no render passes needs no room for them, whatever --aux says
+    let auto = awam(&[
+        &"denoise",
+        &big,
+        &"-o",
+        &d.path().join("p.exr"),
+        &"--json",
+        &"--max-memory",
+        &"1",
+    ]);
+    expect_code(&auto, 1);
+    let need = |record: &str| {
+        record
+            .split("needs about ")
+            .nth(1)
+            .map(|r| r.split(' ').next().unwrap_or("").to_string())
+    };
+    assert_eq!(
+        need(&String::from_utf8_lossy(&auto.stdout)),
+        need(&probe),
+        "{probe}"
+    );
 
     let limit = 250u64 << 20;
     let out = d.path().join("o.exr");

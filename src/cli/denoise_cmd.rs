@@ -286,7 +286,7 @@ fn frame_need(
         .with_context(|| format!("can't read {}", job.item.input.display()))?;
     let pixels = fp.width as u64 * fp.height as u64;
     let planes = fp.color_channels as u64 + u64::from(fp.has_alpha);
-    let passes = uses_passes(method) && args.passes.may_read();
+    let passes = uses_passes(method) && args.passes.may_read() && may_hold_passes(job, args);
     let pass_planes = if passes {
         PASS_PLANES
             + WIDE_GUARD_PLANES
@@ -344,6 +344,21 @@ fn frame_need(
         bytes: banded(rows),
         pixels,
         band_rows: Some(rows as usize),
+    })
+}
+
+/// Whether the frame of `job` may come with render passes: some are named by the flags,
+/// or its header has a group `--aux auto` would read (motion vectors only with
+/// `--temporal`). A header that can't be read says yes: the reading then fails with the
+/// reason.
+fn may_hold_passes(job: &Job, args: &DenoiseArgs) -> bool {
+    if !args.passes.explicit().is_empty() {
+        return true;
+    }
+    io::info(&job.item.input, args.passes.layer.as_deref()).map_or(true, |info| {
+        info.passes
+            .iter()
+            .any(|(kind, _)| *kind != io::PassKind::Motion || args.temporal > 0)
     })
 }
 
