@@ -168,10 +168,11 @@ pub struct LimitArgs {
     #[arg(long, value_name = "N", default_value_t = io::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
     /// Memory awam may take, e.g. 8G, 512M, 1.5GiB or a byte count [default: what the
-    /// machine (or the cgroup of a farm task) has available]. A frame that would need more
-    /// is denoised in bands of rows that fit (the same output, more time; not with
-    /// --temporal), or refused before it is decoded if not even that fits; frames in a
-    /// batch run side by side only while they fit.
+    /// machine (or the cgroup of a farm task) has available]. `denoise` filters a frame
+    /// that would need more in bands of rows that fit (the same output, more time; not with
+    /// --temporal) and refuses, before decoding it, one that not even that fits; `eval` and
+    /// `diff` refuse a file that would need more. Frames in a batch run side by side only
+    /// while they fit.
     #[arg(long, value_name = "SIZE", value_parser = parse_bytes, allow_hyphen_values = true)]
     pub max_memory: Option<u64>,
 }
