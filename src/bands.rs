@@ -13,7 +13,6 @@ use crate::image::Image;
 use crate::output::Denoised;
 use crate::params::{Params, Preset};
 use crate::sanitize::Counts;
-use rayon::prelude::*;
 use std::ops::Range;
 
 /// The rows of a frame one band holds: `held`, the band's own `rows` with up to `halo`
@@ -92,30 +91,6 @@ pub(crate) fn halo(p: &Params) -> usize {
     }
 }
 
-/// What the input hygiene (3.1) counts in `input`'s colour planes: non-finite samples, and
-/// finite ones below 0.
-pub(crate) fn hygiene_counts(input: &Image) -> Counts {
-    input
-        .color
-        .par_iter()
-        .flat_map(|p| p.par_chunks(1 << 14))
-        .map(|c| {
-            let mut n = Counts::default();
-            for v in c {
-                if !v.is_finite() {
-                    n.non_finite += 1;
-                } else if *v < 0.0 {
-                    n.negative += 1;
-                }
-            }
-            n
-        })
-        .reduce(Counts::default, |mut a, b| {
-            a += b;
-            a
-        })
-}
-
 /// The frame `input` filtered band by band: `filter` takes each band (its held rows of
 /// the input and of `guides`) and gives back its result, whose own rows are put together.
 /// The masks are put together likewise, and the summary counted on the whole frame: the
@@ -153,7 +128,11 @@ pub(crate) fn assemble(
         noisy[to.clone()].copy_from_slice(&out.noisy_mask[from.clone()]);
         fireflies[to].copy_from_slice(&out.firefly_mask[from]);
     }
-    let mut out = Denoised::new(input, color, noisy, fireflies, hygiene_counts(input));
+    let mut counts = Counts::default();
+    for plane in &input.color {
+        counts += crate::sanitize::count(plane);
+    }
+    let mut out = Denoised::new(input, color, noisy, fireflies, counts);
     out.summary.albedo_clamped = albedo_clamped;
     Ok(out)
 }
@@ -175,39 +154,5 @@ mod tests {
             }
         }
         assert!(bands(0, 4, 2).is_empty());
-    }
-
-    #[test]
-    fn hygiene_counts_match_the_cleaning() {
-        let plane = vec![
-            1.0,
-            f32::NAN,
-            -2.0,
-            f32::INFINITY,
-            0.0,
-            -0.0,
-            f32::NEG_INFINITY,
-            3.0,
-            -1e-30,
-        ];
-        let img = Image::new(
-            3,
-            3,
-            vec![plane.clone(), plane.clone()],
-            None,
-            crate::Transfer::Linear,
-        )
-        .unwrap();
-        let mut out = vec![0f32; 9];
-        let mut expected = crate::sanitize::sanitize(&plane, 3, 3, 3, &mut out);
-        expected += crate::sanitize::sanitize(&plane, 3, 3, 3, &mut out);
-        assert_eq!(hygiene_counts(&img), expected);
-        assert_eq!(
-            expected,
-            Counts {
-                non_finite: 6,
-                negative: 4
-            }
-        );
     }
 }

@@ -35,6 +35,27 @@ pub fn is_clean(plane: &[f32]) -> bool {
     })
 }
 
+/// What [`sanitize`] would change in `src`, counted without cleaning it: its non-finite
+/// samples, and the finite ones below 0 (a frame in bands counts its whole frame so).
+pub fn count(src: &[f32]) -> Counts {
+    src.par_chunks(1 << 14)
+        .map(|c| {
+            let mut n = Counts::default();
+            for v in c {
+                if !v.is_finite() {
+                    n.non_finite += 1;
+                } else if *v < 0.0 {
+                    n.negative += 1;
+                }
+            }
+            n
+        })
+        .reduce(Counts::default, |mut a, b| {
+            a += b;
+            a
+        })
+}
+
 /// Writes the cleaned `src` into `out` (same length) and returns what it changed.
 pub fn sanitize(src: &[f32], width: usize, height: usize, m: usize, out: &mut [f32]) -> Counts {
     debug_assert_eq!(src.len(), width * height);
@@ -88,6 +109,31 @@ pub fn sanitize(src: &[f32], width: usize, height: usize, m: usize, out: &mut [f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn count_is_what_the_cleaning_changes() {
+        let plane = [
+            1.0,
+            f32::NAN,
+            -2.0,
+            f32::INFINITY,
+            0.0,
+            -0.0,
+            f32::NEG_INFINITY,
+            3.0,
+            -1e-30,
+        ];
+        let mut out = [0f32; 9];
+        let changed = sanitize(&plane, 3, 3, 3, &mut out);
+        assert_eq!(count(&plane), changed);
+        assert_eq!(
+            changed,
+            Counts {
+                non_finite: 3,
+                negative: 2
+            }
+        );
+    }
 
     #[test]
     fn clean_input_is_copied() {

@@ -9,9 +9,8 @@
 
 use super::features::unit_albedo;
 use super::pass::{albedo_band_on, exp_neg};
-use super::planes::{edge_replicated, row_bands};
+use super::planes::{edge_replicated, for_each_band};
 use crate::cpu::Isa;
-use rayon::prelude::*;
 
 /// Search radius: a 5×5 window. A 7×7 one scored within 0.03 dB of it in every fixture
 /// cell (at a strength of 0.35 instead of 0.4), at twice the cost; 11×11 was worse.
@@ -59,17 +58,13 @@ pub(crate) fn nl_means_on(
         distance: 1.0 / (9.0 * h),
         out: scale,
     };
-    row_bands(&mut out, width, BAND)
-        .into_par_iter()
-        .enumerate()
-        .for_each_init(
-            || Scratch::new(nc),
-            |scratch, (b, mut rows)| {
-                let y0 = b * BAND;
-                let n = BAND.min(height - y0);
-                albedo_band_on(isa, &padded, factors, y0, n, scratch, &mut rows);
-            },
-        );
+    for_each_band(
+        &mut out,
+        width,
+        BAND,
+        || Scratch::new(nc),
+        |scratch, y0, n, rows| albedo_band_on(isa, &padded, factors, y0, n, scratch, rows),
+    );
     out
 }
 

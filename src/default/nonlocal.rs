@@ -9,7 +9,7 @@
 
 use super::detail::ramp;
 use super::pass::{exp_neg, nonlocal_band_on};
-use super::planes::{edge_replicated, row_bands};
+use super::planes::{edge_replicated, for_each_band};
 use crate::cpu::Isa;
 use rayon::prelude::*;
 
@@ -94,17 +94,13 @@ pub(crate) fn non_local_on(
         sigma_i,
         texture,
     };
-    row_bands(values, width, BAND)
-        .into_par_iter()
-        .enumerate()
-        .for_each_init(
-            || Scratch::new(nc),
-            |scratch, (b, mut rows)| {
-                let y0 = b * BAND;
-                let n = BAND.min(height - y0);
-                nonlocal_band_on(isa, &source, &centre, y0, n, scratch, &mut rows);
-            },
-        );
+    for_each_band(
+        values,
+        width,
+        BAND,
+        || Scratch::new(nc),
+        |scratch, y0, n, rows| nonlocal_band_on(isa, &source, &centre, y0, n, scratch, rows),
+    );
 }
 
 /// What the pass reads of each pixel as a centre, unpadded.

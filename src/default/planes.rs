@@ -119,13 +119,29 @@ pub(crate) fn edge_replicated(
     d
 }
 
-/// `planes` (each `width` wide) cut into bands of `rows` rows: per band, the band of
-/// every plane, in plane order, for tasks that each fill one band.
-pub(crate) fn row_bands(
+/// Fills `planes` (each `width` wide) a band of `rows` rows at a time, the bands in
+/// parallel: `fill` gets a thread's scratch (made by `scratch`), the band's first row,
+/// its number of rows, and the band of every plane, in plane order.
+pub(crate) fn for_each_band<S>(
     planes: &mut [Vec<f32>],
     width: usize,
     rows: usize,
-) -> Vec<Vec<&mut [f32]>> {
+    scratch: impl Fn() -> S + Sync + Send,
+    fill: impl Fn(&mut S, usize, usize, &mut [&mut [f32]]) + Sync + Send,
+) {
+    let height = planes.first().map_or(0, |p| p.len() / width.max(1));
+    row_bands(planes, width, rows)
+        .into_par_iter()
+        .enumerate()
+        .for_each_init(scratch, |s, (b, mut band)| {
+            let y0 = b * rows;
+            fill(s, y0, rows.min(height - y0), &mut band);
+        });
+}
+
+/// `planes` (each `width` wide) cut into bands of `rows` rows: per band, the band of
+/// every plane, in plane order.
+fn row_bands(planes: &mut [Vec<f32>], width: usize, rows: usize) -> Vec<Vec<&mut [f32]>> {
     let height = planes.first().map_or(0, |p| p.len() / width.max(1));
     let mut bands: Vec<Vec<&mut [f32]>> = (0..height.div_ceil(rows)).map(|_| Vec::new()).collect();
     for plane in planes.iter_mut() {
