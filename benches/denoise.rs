@@ -40,15 +40,19 @@ fn pools() -> Vec<(usize, rayon::ThreadPool)> {
         .collect()
 }
 
+/// The paper preset's three stages on one channel of the 1920x1080 frame of [`pipeline`].
 fn kernels(c: &mut Criterion) {
-    let img = fixture("cornell_0016spp.png");
+    let img = tiled(&fixture("checker_0016spp.exr"), 1920, 1080);
     let (w, h) = (img.width, img.height);
     let p = Params::PAPER;
     let plane = &img.color[0];
     let mut a1 = vec![0f32; w * h];
     let mut mask = vec![0u8; w * h];
     awam::bench::replace_fireflies(plane, w, h, p.window, p.firefly_k, &mut a1, &mut mask);
-    let mut g = c.benchmark_group("kernels-256x192");
+    // the noise mask the reconstruction reads, its own (the noise bench overwrites `mask`)
+    let mut noisy = vec![0u8; w * h];
+    awam::bench::noise_mask(&a1, w, h, p.window, p.threshold, &mut noisy);
+    let mut g = c.benchmark_group("kernels-1920x1080");
     g.throughput(Throughput::Elements((w * h) as u64));
     for (n, pool) in pools() {
         g.bench_function(BenchmarkId::new("firefly", n), |b| {
@@ -75,7 +79,7 @@ fn kernels(c: &mut Criterion) {
         });
         let mut out = vec![0f32; w * h];
         g.bench_function(BenchmarkId::new("reconstruct", n), |b| {
-            b.iter(|| pool.install(|| awam::bench::reconstruct(&a1, &mask, w, h, &p, &mut out)))
+            b.iter(|| pool.install(|| awam::bench::reconstruct(&a1, &noisy, w, h, &p, &mut out)))
         });
     }
     g.finish();
