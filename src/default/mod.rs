@@ -26,7 +26,7 @@ mod features;
 mod firefly;
 mod noise;
 mod nonlocal;
-mod pass;
+pub(crate) mod pass;
 mod planes;
 mod sort;
 mod temporal;

@@ -12,10 +12,18 @@ pub const EPSILON: f64 = 1e-6;
 /// computable in floating point that close to 0.
 const KAPPA_ZERO: f64 = 1e-9;
 
-/// log of the unnormalised weight `α_k s_k` of one neighbour.
-#[inline]
+/// log of the unnormalised weight `α_k s_k` of one neighbour: `−d·ln β` minus
+/// [`photometric`] (the filter takes the first term from a table).
+#[cfg(test)]
 pub fn log_weight(distance: f64, ln_beta: f64, value: f64, centre: f64, sigma_i: f64) -> f64 {
-    -distance * ln_beta - (value - centre).abs() / sigma_i
+    -distance * ln_beta - photometric(value, centre, sigma_i)
+}
+
+/// The photometric half of a log weight, `|p_k − c| / σ_I`, subtracted from the spatial
+/// half.
+#[inline]
+pub fn photometric(value: f64, centre: f64, sigma_i: f64) -> f64 {
+    (value - centre).abs() / sigma_i
 }
 
 /// Turns log weights into normalised weights in place (they sum to 1).
@@ -23,7 +31,9 @@ pub fn normalize_log_weights(w: &mut [f64]) {
     let max = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let mut sum = 0.0;
     for v in w.iter_mut() {
-        *v = (*v - max).exp();
+        // exp(±0) is 1 exactly (C's Annex F); the largest weight needs no call
+        let d = *v - max;
+        *v = if d == 0.0 { 1.0 } else { d.exp() };
         sum += *v;
     }
     for v in w.iter_mut() {

@@ -7,7 +7,7 @@
 //! empty `S` leaves the pixel at its `A1` value; otherwise it becomes the weighted power
 //! mean of `S` with spatial × photometric weights against the centre's `A1` value.
 
-use super::aggregate::{log_weight, normalize_log_weights, power_mean};
+use super::aggregate::{normalize_log_weights, photometric, power_mean};
 use crate::params::Params;
 use crate::stats::span;
 use rayon::prelude::*;
@@ -60,19 +60,49 @@ pub fn reconstruct(
     out: &mut [f32],
 ) {
     debug_assert_eq!(a1.len(), width * height);
-    let ln_beta = p.beta.ln();
+    let spatial = Spatial::new(p);
     out.par_chunks_mut(width)
         .enumerate()
         .for_each_init(Scratch::default, |s, (y, orow)| {
-            for (x, o) in orow.iter_mut().enumerate() {
-                let i = y * width + x;
-                *o = if noisy[i] == 0 {
-                    a1[i]
-                } else {
-                    reconstruct_pixel(a1, noisy, width, height, x, y, p, ln_beta, s)
-                };
+            // every pixel keeps its A1 value but the noisy ones
+            orow.copy_from_slice(&a1[y * width..][..width]);
+            for (x, _) in noisy[y * width..][..width]
+                .iter()
+                .enumerate()
+                .filter(|(_, &b)| b != 0)
+            {
+                orow[x] = reconstruct_pixel(a1, noisy, width, height, x, y, p, &spatial, s);
             }
         });
+}
+
+/// The spatial half of every log weight, `−d·ln β`, for each offset of the largest window:
+/// the same operations [`super::aggregate::log_weight`] does on the distance, done once.
+struct Spatial {
+    side: usize,
+    terms: Vec<f64>,
+}
+
+impl Spatial {
+    fn new(p: &Params) -> Spatial {
+        let (side, ln_beta) = (p.max_window, p.beta.ln());
+        let r = (side / 2) as f64;
+        let terms = (0..side * side)
+            .map(|k| {
+                let (dx, dy) = ((k % side) as f64 - r, (k / side) as f64 - r);
+                let distance = (dx * dx + dy * dy).sqrt();
+                -distance * ln_beta
+            })
+            .collect();
+        Spatial { side, terms }
+    }
+
+    /// `−d·ln β` at offset (`xx − x`, `yy − y`), both within the largest window.
+    #[inline]
+    fn at(&self, xx: usize, x: usize, yy: usize, y: usize) -> f64 {
+        let r = self.side / 2;
+        self.terms[(yy + r - y) * self.side + (xx + r - x)]
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -84,7 +114,7 @@ fn reconstruct_pixel(
     x: usize,
     y: usize,
     p: &Params,
-    ln_beta: f64,
+    spatial: &Spatial,
     s: &mut Scratch,
 ) -> f32 {
     let m = grown_window(noisy, width, height, x, y, p);
@@ -95,22 +125,15 @@ fn reconstruct_pixel(
     s.values.clear();
     s.weights.clear();
     for yy in y0..y1 {
+        let (arow, nrow) = (&a1[yy * width..][..width], &noisy[yy * width..][..width]);
         for xx in x0..x1 {
-            let j = yy * width + xx;
-            if noisy[j] != 0 {
+            if nrow[xx] != 0 {
                 continue;
             }
-            let dx = xx as f64 - x as f64;
-            let dy = yy as f64 - y as f64;
-            let v = f64::from(a1[j]);
+            let v = f64::from(arow[xx]);
             s.values.push(v);
-            s.weights.push(log_weight(
-                (dx * dx + dy * dy).sqrt(),
-                ln_beta,
-                v,
-                centre,
-                p.sigma_i,
-            ));
+            s.weights
+                .push(spatial.at(xx, x, yy, y) - photometric(v, centre, p.sigma_i));
         }
     }
     if s.values.is_empty() {
@@ -130,6 +153,29 @@ mod tests {
             min_clean,
             max_window,
             ..Params::PAPER
+        }
+    }
+
+    #[test]
+    fn the_spatial_table_is_the_log_weights_distance_term() {
+        use super::super::aggregate::log_weight;
+        for (max_window, beta) in [(9, 1.5), (3, 1.0001), (255, 7.0)] {
+            let p = Params {
+                max_window,
+                beta,
+                ..Params::PAPER
+            };
+            let t = Spatial::new(&p);
+            let (r, c) = (max_window / 2, 300);
+            for yy in c - r..=c + r {
+                for xx in c - r..=c + r {
+                    let d =
+                        ((xx as f64 - c as f64).powi(2) + (yy as f64 - c as f64).powi(2)).sqrt();
+                    let want = log_weight(d, beta.ln(), 3.25, 1.5, 20.0);
+                    let got = t.at(xx, c, yy, c) - photometric(3.25, 1.5, 20.0);
+                    assert_eq!(got.to_bits(), want.to_bits(), "({xx}, {yy})");
+                }
+            }
         }
     }
 

@@ -9,6 +9,7 @@
 pub(crate) mod aggregate;
 pub(crate) mod filter;
 pub(crate) mod firefly;
+pub(crate) mod interior;
 pub(crate) mod noise;
 
 use crate::error::Result;

@@ -4,6 +4,9 @@
 //! and `σ` the population mean and standard deviation of its m×m window (centre included,
 //! cut to the image). The mask is computed once and not updated while filtering.
 
+use super::interior::{borders, Windows};
+use crate::cpu::Isa;
+use crate::default::pass::noise_interior_on;
 use crate::stats::{gather, mean_std};
 use rayon::prelude::*;
 
@@ -16,26 +19,125 @@ pub fn noise_mask(
     t: f64,
     mask: &mut [u8],
 ) -> usize {
+    noise_mask_on(Isa::detect(), a1, width, height, m, t, mask)
+}
+
+/// [`noise_mask`] with its interior rows built for `isa`.
+fn noise_mask_on(
+    isa: Isa,
+    a1: &[f32],
+    width: usize,
+    height: usize,
+    m: usize,
+    t: f64,
+    mask: &mut [u8],
+) -> usize {
     debug_assert_eq!(a1.len(), width * height);
     mask.par_chunks_mut(width)
         .enumerate()
         .map_init(Vec::new, |buf: &mut Vec<f64>, (y, mrow)| {
-            let mut count = 0;
-            for (x, b) in mrow.iter_mut().enumerate() {
+            let interior = noise_interior_on(isa, a1, width, height, y, m, t, mrow);
+            let mut pixel = |x: usize| {
                 gather(a1, width, height, x, y, m, buf);
                 let (mu, sigma) = mean_std(buf);
-                let noisy = (f64::from(a1[y * width + x]) - mu).abs() > t * sigma;
-                *b = u8::from(noisy);
-                count += usize::from(noisy);
+                mrow[x] = u8::from((f64::from(a1[y * width + x]) - mu).abs() > t * sigma);
+            };
+            if interior {
+                borders(width, m / 2).for_each(&mut pixel);
+            } else {
+                (0..width).for_each(&mut pixel);
             }
-            count
+            mrow.iter().filter(|&&b| b != 0).count()
         })
         .sum()
+}
+
+/// The test for the pixels of row `y` whose m×m windows are whole, all in one vectorised
+/// loop ([`Windows`]); `false` if the row has none, or if `m` is not 3, 5 or 7.
+#[inline(always)]
+pub(crate) fn interior(
+    a1: &[f32],
+    width: usize,
+    height: usize,
+    y: usize,
+    m: usize,
+    t: f64,
+    mrow: &mut [u8],
+) -> bool {
+    match m {
+        3 => interior_of::<3>(a1, width, height, y, t, mrow),
+        5 => interior_of::<5>(a1, width, height, y, t, mrow),
+        7 => interior_of::<7>(a1, width, height, y, t, mrow),
+        _ => false,
+    }
+}
+
+#[inline(always)]
+fn interior_of<const M: usize>(
+    a1: &[f32],
+    width: usize,
+    height: usize,
+    y: usize,
+    t: f64,
+    mrow: &mut [u8],
+) -> bool {
+    let Some(w) = Windows::<M>::of(a1, width, height, y) else {
+        return false;
+    };
+    let n = w.len();
+    let (centres, out) = (w.centres(), &mut mrow[M / 2..][..n]);
+    for i in 0..n {
+        let (mu, sigma) = w.mean_std(i);
+        out[i] = u8::from((f64::from(centres[i]) - mu).abs() > t * sigma);
+    }
+    true
+}
+
+/// The definition, pixel by pixel: the twin [`noise_mask`] is tested against.
+#[cfg(test)]
+pub(crate) fn noise_mask_slow(
+    a1: &[f32],
+    width: usize,
+    height: usize,
+    m: usize,
+    t: f64,
+    mask: &mut [u8],
+) -> usize {
+    let mut buf = Vec::new();
+    let mut count = 0;
+    for y in 0..height {
+        for x in 0..width {
+            gather(a1, width, height, x, y, m, &mut buf);
+            let (mu, sigma) = mean_std(&buf);
+            let noisy = (f64::from(a1[y * width + x]) - mu).abs() > t * sigma;
+            mask[y * width + x] = u8::from(noisy);
+            count += usize::from(noisy);
+        }
+    }
+    count
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::paper::interior::tests::plane;
+
+    #[test]
+    fn matches_the_per_pixel_definition_on_every_isa() {
+        for (width, height, m) in [(61, 23, 3), (40, 9, 5), (30, 12, 7), (20, 20, 9), (9, 3, 3)] {
+            for (seed, plain) in [(1, true), (2, false)] {
+                let a = plane(width, height, seed, plain);
+                let mut want = vec![0; a.len()];
+                let n = noise_mask_slow(&a, width, height, m, 1.5, &mut want);
+                assert!(n > 0 && n < a.len(), "some noisy pixels, not all");
+                for isa in Isa::all() {
+                    let mut got = vec![9; a.len()];
+                    assert_eq!(noise_mask_on(isa, &a, width, height, m, 1.5, &mut got), n);
+                    assert_eq!(got, want, "{isa:?} {width}x{height} m {m}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn constant_image_has_no_noise() {

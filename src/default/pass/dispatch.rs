@@ -1,6 +1,6 @@
 //! [`filter_row`], the wide pass's [`wide::filter_row`], the albedo filter's and the
-//! non-local pass's bands built for each instruction set of [`Isa`], and the calls that
-//! pick one: the crate's only `unsafe`.
+//! non-local pass's bands, and the paper preset's interior rows, built for each instruction
+//! set of [`Isa`], and the calls that pick one: the crate's only `unsafe`.
 
 use super::kernel::{filter_row, PassPlanes};
 use crate::cpu::{Isa, AVX2_LANES, AVX512_LANES, BASE_LANES};
@@ -209,4 +209,53 @@ pub(crate) fn nonlocal_band_on(
             unsafe { nonlocal_band_avx512(s, centre, y0, n, scratch, rows) }
         }
     }
+}
+
+/// Defines `$on(isa, args…)`: `$f(args…)` built for `isa` and called on it.
+macro_rules! built_for_each_isa {
+    ($(#[$doc:meta])* fn $on:ident = $f:path; ($($a:ident: $t:ty),* $(,)?) -> $r:ty) => {
+        $(#[$doc])*
+        #[allow(unsafe_code, clippy::too_many_arguments)]
+        pub(crate) fn $on(isa: Isa, $($a: $t),*) -> $r {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2")]
+            fn avx2($($a: $t),*) -> $r {
+                $f($($a),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f")]
+            fn avx512($($a: $t),*) -> $r {
+                $f($($a),*)
+            }
+            match isa {
+                Isa::Base => $f($($a),*),
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => {
+                    debug_assert!(std::arch::is_x86_feature_detected!("avx2"));
+                    // SAFETY: `Isa::Avx2` is only made when the CPU reports AVX2
+                    // (`Isa::detect`, `Isa::all`), the one feature `avx2` is built for.
+                    unsafe { avx2($($a),*) }
+                }
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => {
+                    debug_assert!(std::arch::is_x86_feature_detected!("avx512f"));
+                    // SAFETY: `Isa::Avx512` is only made when the CPU reports AVX-512F, the
+                    // one feature `avx512` is built for.
+                    unsafe { avx512($($a),*) }
+                }
+            }
+        }
+    };
+}
+
+built_for_each_isa! {
+    /// [`crate::paper::firefly::interior3`] built for `isa`.
+    fn firefly_interior_on = crate::paper::firefly::interior3;
+    (a: &[f32], width: usize, height: usize, y: usize, k: f64, orow: &mut [f32], mrow: &mut [u8]) -> bool
+}
+
+built_for_each_isa! {
+    /// [`crate::paper::noise::interior`] built for `isa`.
+    fn noise_interior_on = crate::paper::noise::interior;
+    (a1: &[f32], width: usize, height: usize, y: usize, m: usize, t: f64, mrow: &mut [u8]) -> bool
 }

@@ -13,7 +13,9 @@ use crate::cpu::Isa;
 use crate::error::Result;
 use crate::params::Params;
 use dispatch::filter_row_on;
-pub(crate) use dispatch::{albedo_band_on, nonlocal_band_on, wide_row_on};
+pub(crate) use dispatch::{
+    albedo_band_on, firefly_interior_on, noise_interior_on, nonlocal_band_on, wide_row_on,
+};
 pub(crate) use exp::exp_neg;
 pub(crate) use kernel::Regression;
 use kernel::{frame_offsets, rings, OtherFrame, PassPlanes, Sources};
