@@ -545,3 +545,48 @@ fn completions_and_man_pages_cover_every_command() {
         "the denoise page has its flags"
     );
 }
+
+/// `--threads N` bounds the whole process: N workers beside the main thread and the one
+/// that waits for signals, decoding and encoding the EXR included (the exr crate's own
+/// parallel reader and writer would each start a pool as large as the machine). The
+/// threads of the running process are counted from /proc as it runs.
+#[cfg(target_os = "linux")]
+#[test]
+fn threads_bound_the_whole_process() {
+    use std::process::Command;
+    let d = tmp();
+    let big = d.path().join("big.exr");
+    // a 1024x768 float ZIP frame: long enough to decode and encode to be seen
+    io::write(&big, &common::tiled_fixture("cornell", EXR16, 8), None).unwrap();
+    let out = d.path().join("o.exr");
+    for n in [1usize, 3] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_awam"))
+            .args([
+                "denoise",
+                "-q",
+                "--preset",
+                "paper",
+                "--threads",
+                &n.to_string(),
+            ])
+            .arg(&big)
+            .arg("-o")
+            .arg(&out)
+            .spawn()
+            .unwrap();
+        let tasks = format!("/proc/{}/task", child.id());
+        let mut most = 0;
+        let status = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break status;
+            }
+            if let Ok(dir) = fs::read_dir(&tasks) {
+                most = most.max(dir.count());
+            }
+            std::thread::sleep(std::time::Duration::from_micros(100));
+        };
+        assert!(status.success(), "--threads {n}: {status}");
+        assert!(most > n, "--threads {n}: only {most} threads seen");
+        assert!(most <= n + 2, "--threads {n}: {most} threads at once");
+    }
+}

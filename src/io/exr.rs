@@ -17,7 +17,7 @@ use crate::image::{Image, Transfer};
 use exr::meta::attribute::LevelMode;
 use exr::prelude::{
     f16, AnyChannel, AnyChannels, Blocks, Compression, Encoding, FlatSamples, Image as ExrImage,
-    Layer, LayerAttributes, LineOrder, ReadChannels, ReadLayers, SmallVec, WritableImage,
+    Layer, LayerAttributes, LineOrder, SmallVec,
 };
 use std::borrow::Cow;
 use std::fs::File;
@@ -346,6 +346,14 @@ fn canonicalize_headers(file: &mut File) -> Result<()> {
     Ok(())
 }
 
+/// [`canonicalize_headers`] on a file in memory.
+#[cfg(test)]
+pub(super) fn canonicalize_header_bytes(bytes: &mut [u8]) {
+    let raw = read_raw_headers(&mut &bytes[..]).unwrap();
+    let canonical = raw.canonical_bytes();
+    bytes[8..8 + canonical.len()].copy_from_slice(&canonical);
+}
+
 /// Reads and checks the headers: the raw attributes, then the exr crate's view of them.
 fn read_meta(path: &Path) -> Result<exr::meta::MetaData> {
     let raw = read_raw_headers(&mut BufReader::new(File::open(path)?))?;
@@ -510,15 +518,8 @@ pub(crate) fn read_all(path: &Path, limits: &Limits) -> Result<FlatImage> {
 }
 
 fn decode(path: &Path) -> Result<FlatImage> {
-    exr::prelude::read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .all_layers()
-        .all_attributes()
-        .pedantic()
-        .from_file(path)
-        .map_err(exr_err)
+    let file = File::open(path).map_err(|e| exr_err(e.into()))?;
+    super::blocks::decode(BufReader::new(file)).map_err(exr_err)
 }
 
 /// Reads an EXR file (see [`read_with`]), with a pixel limit only.
@@ -698,7 +699,7 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
 fn write_file(path: &Path, file: &FlatImage) -> Result<()> {
     atomic::write_with_fixup(
         path,
-        |out| file.write().to_buffered(out).map_err(exr_err),
+        |out| super::blocks::encode(file, out).map_err(exr_err),
         canonicalize_headers,
     )
 }

@@ -22,6 +22,7 @@
 //! encoding curve; values above 1 are lost, as in any display conversion.
 
 pub mod atomic;
+mod blocks;
 pub mod exr;
 pub mod layers;
 pub mod passes;

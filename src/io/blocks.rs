@@ -1,0 +1,456 @@
+//! EXR pixel blocks decompressed and compressed on the caller's thread pool.
+//!
+//! The exr crate's own parallel reader and writer each start a thread pool of their own,
+//! as many threads as the machine has cores whatever `--threads` says, once per file (and
+//! once per frame being read when several are read at a time). Here the blocks are read
+//! from the file in order, handed out in batches to the current rayon pool (the command's
+//! `--threads`), and put into the image (or written to the file) in order again: the
+//! decoded image and the written bytes are those of the exr crate's sequential reader and
+//! writer, and at most a batch of blocks is held at a time.
+
+use exr::block::reader::ChunksReader;
+use exr::block::writer::ChunksWriter;
+use exr::block::UncompressedBlock;
+use exr::error::{Result, UnitResult};
+use exr::image::read::image::{LayersReader, ReadLayers};
+use exr::image::write::layers::{LayersWriter, WritableLayers};
+use exr::image::FlatImage;
+use exr::prelude::ReadChannels;
+use std::collections::BTreeMap;
+use std::io::{Read, Seek, Write};
+use std::sync::Mutex;
+
+/// Blocks (de)compressed or waiting to be put in place at any time: two for each thread
+/// and two more, each held raw and compressed, which is within the `(threads + 2)` blocks
+/// per thread that [`super::exr`]'s memory estimate allows.
+fn window() -> usize {
+    2 * rayon::current_num_threads() + 2
+}
+
+/// Decodes every layer, channel and attribute of the file at its largest resolution level,
+/// as `exr::prelude::read()...all_layers().all_attributes().pedantic()` does.
+pub(crate) fn decode(file: impl Read + Seek + Send) -> Result<FlatImage> {
+    let pedantic = true;
+    let chunks = exr::block::read(file, pedantic)?;
+    let template = exr::prelude::read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .all_layers();
+    let mut layers = template.create_layers_reader(chunks.headers())?;
+    let attributes = chunks
+        .headers()
+        .first()
+        .ok_or_else(|| exr::error::Error::Invalid("at least one layer is required".into()))?
+        .shared_attributes
+        .clone();
+    let mut chunks = chunks.filter_chunks(pedantic, |meta, tile, block| {
+        layers.filter_block(meta, tile, block)
+    })?;
+    let meta = chunks.meta_data().clone();
+    in_order(
+        parallel(&meta.headers),
+        || chunks.next(),
+        |chunk| UncompressedBlock::decompress_chunk(chunk, &meta, pedantic),
+        |block| layers.read_block(&meta.headers, block),
+    )?;
+    Ok(exr::image::Image {
+        attributes,
+        layer_data: layers.into_layers(),
+    })
+}
+
+/// Writes `file` as `file.write().non_parallel().to_buffered(out)` does, to the byte: the
+/// blocks in the order of each layer's line order.
+pub(crate) fn encode(file: &FlatImage, out: impl Write + Seek + Send) -> UnitResult {
+    let headers = file.layer_data.infer_headers(&file.attributes);
+    let layers = file.layer_data.create_writer(&headers);
+    exr::block::write(out, headers, true, |meta, writer| {
+        let mut order = meta.enumerate_ordered_header_block_indices();
+        in_order(
+            parallel(&meta.headers),
+            || order.next().map(Ok),
+            |(index_in_header, index)| {
+                let data = layers.extract_uncompressed_block(&meta.headers, index);
+                let block = UncompressedBlock { index, data };
+                Ok((index_in_header, block.compress_to_chunk(&meta.headers)?))
+            },
+            |(index_in_header, chunk)| writer.write_chunk(index_in_header, chunk),
+        )
+    })
+}
+
+/// Whether the blocks are worth handing out to threads: not when no part is compressed,
+/// as the exr crate decides too (each block is then only copied, and copies on several
+/// threads measured slower here than on one).
+fn parallel(headers: &[exr::meta::header::Header]) -> bool {
+    headers
+        .iter()
+        .any(|h| h.compression != exr::prelude::Compression::Uncompressed)
+}
+
+/// What [`in_order`]'s tasks share.
+struct Line<P, C, U> {
+    produce: P,
+    consume: C,
+    /// Items taken from `produce`, and handed to `consume` (or failed).
+    taken: usize,
+    /// `produce` has ended (or failed): nothing more is taken.
+    ended: bool,
+    given: usize,
+    /// Results waiting for those before them, by index.
+    ready: BTreeMap<usize, Result<U>>,
+    /// The first error in item order; nothing more is taken once there is one.
+    failed: Option<exr::error::Error>,
+}
+
+/// Takes items from `produce` in order, runs `work` on each as a task of the current rayon
+/// pool, at most [`window`] at a time, and hands the results to `consume` in the order the
+/// items came. Nothing waits: the task that finishes the next result in order hands it (and
+/// any after it that are ready) on and takes new items. The first error in item order
+/// (from `produce`, `work` or `consume`) is returned, as a loop over the items would.
+/// Not `parallel`: that loop, on the calling thread.
+fn in_order<T: Send, U: Send>(
+    parallel: bool,
+    mut produce: impl FnMut() -> Option<Result<T>> + Send,
+    work: impl Fn(T) -> Result<U> + Sync,
+    mut consume: impl FnMut(U) -> UnitResult + Send,
+) -> UnitResult {
+    if !parallel {
+        while let Some(item) = produce() {
+            consume(work(item?)?)?;
+        }
+        return Ok(());
+    }
+    let window = window();
+    let line = Mutex::new(Line {
+        produce,
+        consume,
+        taken: 0,
+        ended: false,
+        given: 0,
+        ready: BTreeMap::new(),
+        failed: None,
+    });
+    rayon::scope(|s| {
+        fn refill<'s, T: Send + 's, U: Send + 's, P, C>(
+            line: &'s Mutex<Line<P, C, U>>,
+            l: &mut Line<P, C, U>,
+            s: &rayon::Scope<'s>,
+            work: &'s (impl Fn(T) -> Result<U> + Sync),
+            window: usize,
+        ) where
+            P: FnMut() -> Option<Result<T>> + Send,
+            C: FnMut(U) -> UnitResult + Send,
+        {
+            while !l.ended && l.failed.is_none() && l.taken - l.given < window {
+                let i = l.taken;
+                match (l.produce)() {
+                    None => l.ended = true,
+                    Some(Err(e)) => {
+                        // an item that could not be taken fails in its place
+                        l.ready.insert(i, Err(e));
+                        l.taken += 1;
+                        l.ended = true;
+                    }
+                    Some(Ok(item)) => {
+                        l.taken += 1;
+                        s.spawn(move |s| {
+                            let result = work(item);
+                            let mut l = line.lock().unwrap_or_else(|e| e.into_inner());
+                            l.ready.insert(i, result);
+                            give(&mut l);
+                            refill(line, &mut l, s, work, window);
+                        });
+                    }
+                }
+            }
+            give(l);
+        }
+        fn give<P, C, U>(l: &mut Line<P, C, U>)
+        where
+            C: FnMut(U) -> UnitResult,
+        {
+            while l.failed.is_none() {
+                let Some(result) = l.ready.remove(&l.given) else {
+                    break;
+                };
+                l.given += 1;
+                if let Err(e) = result.and_then(&mut l.consume) {
+                    l.failed = Some(e);
+                }
+            }
+        }
+        let mut l = line.lock().unwrap_or_else(|e| e.into_inner());
+        refill(&line, &mut l, s, &work, window);
+    });
+    let l = line.into_inner().unwrap_or_else(|e| e.into_inner());
+    l.failed.map_or(Ok(()), Err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use exr::prelude::{
+        AnyChannel, AnyChannels, Blocks, Compression, Encoding, FlatSamples, Layer,
+        LayerAttributes, LineOrder, ReadLayers, SmallVec, Vec2, WritableImage,
+    };
+    use std::io::Cursor;
+
+    /// Decoded as the exr crate's own reader does it.
+    fn exr_read(bytes: &[u8]) -> FlatImage {
+        exr::prelude::read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .all_layers()
+            .all_attributes()
+            .pedantic()
+            .from_buffered(Cursor::new(bytes))
+            .unwrap()
+    }
+
+    fn exr_write(image: &FlatImage, parallel: bool) -> Vec<u8> {
+        let mut out = Cursor::new(Vec::new());
+        let w = image.write();
+        if parallel { w } else { w.non_parallel() }
+            .to_buffered(&mut out)
+            .unwrap();
+        out.into_inner()
+    }
+
+    fn ours(image: &FlatImage) -> Vec<u8> {
+        let mut out = Cursor::new(Vec::new());
+        encode(image, &mut out).unwrap();
+        out.into_inner()
+    }
+
+    /// With the headers' attributes in name order (the exr crate keeps custom attributes in
+    /// a hash map, so two writes of one image can differ there).
+    fn canonical(mut bytes: Vec<u8>) -> Vec<u8> {
+        super::super::exr::canonicalize_header_bytes(&mut bytes);
+        bytes
+    }
+
+    /// A layer of half R, G, B and float A (values with a few repeats, so that each
+    /// compression has something to do), and a second one of float Z, in two parts.
+    fn two_parts(w: usize, h: usize, encoding: Encoding) -> FlatImage {
+        let value = |c: usize, i: usize| ((i * 7 + c * 13) % 61) as f32 * 0.37 - 3.0;
+        let half = |c: usize| {
+            FlatSamples::F16(
+                (0..w * h)
+                    .map(|i| exr::prelude::f16::from_f32(value(c, i)))
+                    .collect(),
+            )
+        };
+        let float = |c: usize| FlatSamples::F32((0..w * h).map(|i| value(c, i / 3)).collect());
+        let mut beauty: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+        for (c, name) in ["R", "G", "B"].into_iter().enumerate() {
+            beauty.push(AnyChannel::new(name, half(c)));
+        }
+        beauty.push(AnyChannel::new("A", float(3)));
+        let mut depth: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+        depth.push(AnyChannel::new("Z", float(4)));
+        let layer = |name: &str, channels| {
+            Layer::new(
+                (w, h),
+                LayerAttributes::named(name),
+                encoding,
+                AnyChannels::sort(channels),
+            )
+        };
+        let layers: SmallVec<[_; 2]> =
+            SmallVec::from_vec(vec![layer("beauty", beauty), layer("depth", depth)]);
+        exr::prelude::Image::from_layers(
+            exr::meta::header::ImageAttributes::with_size((w, h)),
+            layers,
+        )
+    }
+
+    fn encodings() -> Vec<Encoding> {
+        let mut all = Vec::new();
+        for compression in [
+            Compression::Uncompressed,
+            Compression::RLE,
+            Compression::ZIP1,
+            Compression::ZIP16,
+            Compression::PIZ,
+            Compression::PXR24,
+            Compression::B44,
+            Compression::B44A,
+        ] {
+            for blocks in [Blocks::ScanLines, Blocks::Tiles(Vec2(16, 8))] {
+                for line_order in [LineOrder::Increasing, LineOrder::Decreasing] {
+                    all.push(Encoding {
+                        compression,
+                        blocks,
+                        line_order,
+                    });
+                }
+            }
+        }
+        all
+    }
+
+    fn pool(threads: usize) -> rayon::ThreadPool {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+    }
+
+    fn fail(what: String) -> exr::error::Error {
+        exr::error::Error::Invalid(what.into())
+    }
+
+    /// Runs `in_order` over 0..n with work of uneven length, failing where told.
+    fn run(
+        threads: usize,
+        n: usize,
+        produce_fails: Option<usize>,
+        work_fails: Option<usize>,
+        consume_fails: Option<usize>,
+    ) -> (Vec<usize>, UnitResult, usize) {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let (busy, most) = (AtomicUsize::new(0), AtomicUsize::new(0));
+        let mut given = Vec::new();
+        let mut next = 0;
+        let result = pool(threads).install(|| {
+            in_order(
+                true,
+                || {
+                    let i = next;
+                    next += 1;
+                    match i {
+                        _ if i == n => None,
+                        _ if Some(i) == produce_fails => Some(Err(fail(format!("take {i}")))),
+                        _ => Some(Ok(i)),
+                    }
+                },
+                |i| {
+                    let now = busy.fetch_add(1, Ordering::SeqCst) + 1;
+                    most.fetch_max(now, Ordering::SeqCst);
+                    std::thread::sleep(std::time::Duration::from_micros((i * 37 % 11) as u64 * 50));
+                    busy.fetch_sub(1, Ordering::SeqCst);
+                    if Some(i) == work_fails {
+                        Err(fail(format!("work {i}")))
+                    } else {
+                        Ok(i)
+                    }
+                },
+                |i| {
+                    if Some(i) == consume_fails {
+                        return Err(fail(format!("give {i}")));
+                    }
+                    given.push(i);
+                    Ok(())
+                },
+            )
+        });
+        (given, result, most.into_inner())
+    }
+
+    #[test]
+    fn in_order_keeps_the_order_and_the_window() {
+        for threads in [1, 2, 3, 8] {
+            let (given, result, most) = run(threads, 300, None, None, None);
+            assert!(result.is_ok());
+            assert_eq!(given, (0..300).collect::<Vec<_>>(), "{threads} threads");
+            assert!(
+                most <= threads && most >= 1,
+                "{most} at once on {threads} threads"
+            );
+            let (given, result, _) = run(threads, 0, None, None, None);
+            assert!(result.is_ok() && given.is_empty());
+        }
+    }
+
+    #[test]
+    fn in_order_fails_with_the_first_error_in_item_order() {
+        for threads in [1, 2, 3] {
+            let cases = [
+                ((Some(50), Some(30), None), "work 30", 30),
+                ((Some(30), Some(50), None), "take 30", 30),
+                ((Some(90), None, Some(20)), "give 20", 20),
+                ((None, Some(7), Some(8)), "work 7", 7),
+                ((Some(0), None, None), "take 0", 0),
+            ];
+            for ((take, work, give), want, before) in cases {
+                let (given, result, _) = run(threads, 100, take, work, give);
+                let err = result.expect_err(want).to_string();
+                assert!(err.contains(want), "{err}, not {want}");
+                assert_eq!(given, (0..before).collect::<Vec<_>>(), "{want}");
+            }
+        }
+    }
+
+    #[test]
+    fn reads_and_writes_as_the_exr_crate_on_any_pool() {
+        for encoding in encodings() {
+            // 37 x 45: partial blocks and tiles at the right and bottom edges
+            let image = two_parts(37, 45, encoding);
+            let file = exr_write(&image, false);
+            let want = exr_read(&file);
+            for threads in [1, 2, 3] {
+                pool(threads).install(|| {
+                    let got = decode(Cursor::new(&file)).unwrap();
+                    assert!(
+                        got == want,
+                        "{encoding:?} on {threads} threads: decoded differs"
+                    );
+                    assert!(
+                        ours(&want) == file,
+                        "{encoding:?} on {threads} threads: bytes differ"
+                    );
+                });
+            }
+            if encoding.line_order == LineOrder::Increasing {
+                assert!(exr_write(&image, true) == file, "{encoding:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_real_render_comes_back_the_same() {
+        // Blender's multilayer EXR: every render pass of the view layer, half and float
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/fixtures/room/room_0008spp.exr"
+        );
+        let bytes = std::fs::read(path).unwrap();
+        let want = exr_read(&bytes);
+        for threads in [1, 2] {
+            pool(threads).install(|| {
+                let got = decode(Cursor::new(&bytes)).unwrap();
+                assert!(got == want, "decoded differs on {threads} threads");
+                assert!(canonical(ours(&got)) == canonical(exr_write(&want, false)));
+            });
+        }
+    }
+
+    #[test]
+    fn damaged_blocks_fail_as_in_the_exr_crate() {
+        let image = two_parts(64, 64, Encoding::SMALL_LOSSLESS);
+        let mut file = exr_write(&image, false);
+        // the pixel data of the last blocks, past the headers and offset tables
+        let n = file.len();
+        for b in &mut file[n - 400..n - 100] {
+            *b = b.wrapping_mul(31).wrapping_add(7);
+        }
+        let want = exr::prelude::read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .all_layers()
+            .all_attributes()
+            .pedantic()
+            .from_buffered(Cursor::new(&file))
+            .expect_err("damaged");
+        for threads in [1, 2, 3] {
+            let got = pool(threads)
+                .install(|| decode(Cursor::new(&file)))
+                .expect_err("damaged");
+            assert_eq!(got.to_string(), want.to_string(), "on {threads} threads");
+        }
+    }
+}
