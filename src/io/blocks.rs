@@ -20,11 +20,12 @@ use std::collections::BTreeMap;
 use std::io::{Read, Seek, Write};
 use std::sync::Mutex;
 
-/// Blocks (de)compressed or waiting to be put in place at any time: two for each thread
-/// and two more, each held raw and compressed, which is within the `(threads + 2)` blocks
-/// per thread that [`super::exr`]'s memory estimate allows.
+/// Blocks being (de)compressed or waiting to be put in place at any time: one for each
+/// thread and two more, as the exr crate's own parallel reader and writer keep. Each is
+/// held raw and compressed (ZIP adds a predicted copy while it compresses): within the
+/// `4 (threads + 2)` blocks that [`super::exr`]'s memory estimate allows.
 fn window() -> usize {
-    2 * rayon::current_num_threads() + 2
+    rayon::current_num_threads() + 2
 }
 
 /// Decodes every layer, channel and attribute of the file at its largest resolution level,
@@ -73,7 +74,10 @@ pub(crate) fn encode(file: &FlatImage, out: impl Write + Seek + Send) -> UnitRes
             |(index_in_header, index)| {
                 let data = layers.extract_uncompressed_block(&meta.headers, index);
                 let block = UncompressedBlock { index, data };
-                Ok((index_in_header, block.compress_to_chunk(&meta.headers)?))
+                Ok((
+                    index_in_header,
+                    super::zip::compress_block(&meta.headers, block)?,
+                ))
             },
             |(index_in_header, chunk)| writer.write_chunk(index_in_header, chunk),
         )
@@ -198,7 +202,7 @@ mod tests {
     use std::io::Cursor;
 
     /// Decoded as the exr crate's own reader does it.
-    fn exr_read(bytes: &[u8]) -> FlatImage {
+    fn exr_decode(bytes: &[u8]) -> Result<FlatImage> {
         exr::prelude::read()
             .no_deep_data()
             .largest_resolution_level()
@@ -207,7 +211,10 @@ mod tests {
             .all_attributes()
             .pedantic()
             .from_buffered(Cursor::new(bytes))
-            .unwrap()
+    }
+
+    fn exr_read(bytes: &[u8]) -> FlatImage {
+        exr_decode(bytes).unwrap()
     }
 
     fn exr_write(image: &FlatImage, parallel: bool) -> Vec<u8> {
@@ -303,7 +310,8 @@ mod tests {
         exr::error::Error::Invalid(what.into())
     }
 
-    /// Runs `in_order` over 0..n with work of uneven length, failing where told.
+    /// Runs `in_order` over 0..n with work of uneven length, failing where told; also says
+    /// how many items were at most taken and not yet handed on.
     fn run(
         threads: usize,
         n: usize,
@@ -312,7 +320,7 @@ mod tests {
         consume_fails: Option<usize>,
     ) -> (Vec<usize>, UnitResult, usize) {
         use std::sync::atomic::{AtomicUsize, Ordering};
-        let (busy, most) = (AtomicUsize::new(0), AtomicUsize::new(0));
+        let (out, most) = (AtomicUsize::new(0), AtomicUsize::new(0));
         let mut given = Vec::new();
         let mut next = 0;
         let result = pool(threads).install(|| {
@@ -324,14 +332,15 @@ mod tests {
                     match i {
                         _ if i == n => None,
                         _ if Some(i) == produce_fails => Some(Err(fail(format!("take {i}")))),
-                        _ => Some(Ok(i)),
+                        _ => {
+                            let now = out.fetch_add(1, Ordering::SeqCst) + 1;
+                            most.fetch_max(now, Ordering::SeqCst);
+                            Some(Ok(i))
+                        }
                     }
                 },
                 |i| {
-                    let now = busy.fetch_add(1, Ordering::SeqCst) + 1;
-                    most.fetch_max(now, Ordering::SeqCst);
                     std::thread::sleep(std::time::Duration::from_micros((i * 37 % 11) as u64 * 50));
-                    busy.fetch_sub(1, Ordering::SeqCst);
                     if Some(i) == work_fails {
                         Err(fail(format!("work {i}")))
                     } else {
@@ -343,6 +352,7 @@ mod tests {
                         return Err(fail(format!("give {i}")));
                     }
                     given.push(i);
+                    out.fetch_sub(1, Ordering::SeqCst);
                     Ok(())
                 },
             )
@@ -356,10 +366,8 @@ mod tests {
             let (given, result, most) = run(threads, 300, None, None, None);
             assert!(result.is_ok());
             assert_eq!(given, (0..300).collect::<Vec<_>>(), "{threads} threads");
-            assert!(
-                most <= threads && most >= 1,
-                "{most} at once on {threads} threads"
-            );
+            // the first items fill the window at once
+            assert_eq!(most, threads + 2, "taken at once on {threads} threads");
             let (given, result, _) = run(threads, 0, None, None, None);
             assert!(result.is_ok() && given.is_empty());
         }
@@ -384,6 +392,10 @@ mod tests {
         }
     }
 
+    fn is_zip(encoding: &Encoding) -> bool {
+        matches!(encoding.compression, Compression::ZIP1 | Compression::ZIP16)
+    }
+
     #[test]
     fn reads_and_writes_as_the_exr_crate_on_any_pool() {
         for encoding in encodings() {
@@ -391,6 +403,7 @@ mod tests {
             let image = two_parts(37, 45, encoding);
             let file = exr_write(&image, false);
             let want = exr_read(&file);
+            let written = pool(1).install(|| ours(&want));
             for threads in [1, 2, 3] {
                 pool(threads).install(|| {
                     let got = decode(Cursor::new(&file)).unwrap();
@@ -399,15 +412,57 @@ mod tests {
                         "{encoding:?} on {threads} threads: decoded differs"
                     );
                     assert!(
-                        ours(&want) == file,
-                        "{encoding:?} on {threads} threads: bytes differ"
+                        ours(&want) == written,
+                        "{encoding:?} on {threads} threads: bytes differ from 1 thread's"
                     );
                 });
             }
+            // ZIP is compressed by libdeflate (src/io/zip.rs): other bytes, the same image
+            // to the exr crate's reader; every other compression is the exr crate's own
+            assert!(
+                exr_read(&written) == want,
+                "{encoding:?}: read back differs"
+            );
+            assert_eq!(written == file, !is_zip(&encoding), "{encoding:?}");
             if encoding.line_order == LineOrder::Increasing {
                 assert!(exr_write(&image, true) == file, "{encoding:?}");
             }
         }
+    }
+
+    #[test]
+    fn zip_blocks_that_would_grow_are_stored_raw() {
+        // random bits do not compress: each block must be stored as it is, not larger
+        let (w, h) = (64, 40);
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut noise = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            f32::from_bits((x as u32 & 0x3fff_ffff) | 0x3000_0000)
+        };
+        let mut list: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+        list.push(AnyChannel::new(
+            "Y",
+            FlatSamples::F32((0..w * h).map(|_| noise()).collect()),
+        ));
+        let layer = Layer::new(
+            (w, h),
+            LayerAttributes::default(),
+            Encoding::SMALL_LOSSLESS,
+            AnyChannels::sort(list),
+        );
+        let zip = exr::prelude::Image::from_layers(
+            exr::meta::header::ImageAttributes::with_size((w, h)),
+            SmallVec::from_vec(vec![layer]),
+        );
+        let file = exr_write(&zip, false);
+        let image = exr_read(&file);
+        let written = ours(&image);
+        assert!(exr_read(&written) == image);
+        // the exr crate stores these blocks raw too: the same length, 4 bytes a pixel
+        assert_eq!(written.len(), file.len());
+        assert!(written.len() < w * h * 4 + 1000, "{}", written.len());
     }
 
     #[test]
@@ -419,11 +474,13 @@ mod tests {
         );
         let bytes = std::fs::read(path).unwrap();
         let want = exr_read(&bytes);
+        let written = canonical(pool(1).install(|| ours(&want)));
+        assert!(exr_read(&written) == want, "read back differs");
         for threads in [1, 2] {
             pool(threads).install(|| {
                 let got = decode(Cursor::new(&bytes)).unwrap();
                 assert!(got == want, "decoded differs on {threads} threads");
-                assert!(canonical(ours(&got)) == canonical(exr_write(&want, false)));
+                assert!(canonical(ours(&got)) == written, "on {threads} threads");
             });
         }
     }
@@ -437,15 +494,7 @@ mod tests {
         for b in &mut file[n - 400..n - 100] {
             *b = b.wrapping_mul(31).wrapping_add(7);
         }
-        let want = exr::prelude::read()
-            .no_deep_data()
-            .largest_resolution_level()
-            .all_channels()
-            .all_layers()
-            .all_attributes()
-            .pedantic()
-            .from_buffered(Cursor::new(&file))
-            .expect_err("damaged");
+        let want = exr_decode(&file).expect_err("damaged");
         for threads in [1, 2, 3] {
             let got = pool(threads)
                 .install(|| decode(Cursor::new(&file)))

@@ -11,7 +11,8 @@
 //! [`read_with`] refuses a file above [`Limits::max_bytes`] before decoding any pixel.
 //!
 //! EXR output is byte-identical from run to run (header attributes are written in name
-//! order). A layer whose input compression is lossy (DWAA, DWAB, B44, B44A, PXR24 on
+//! order). Its blocks are decompressed and compressed on the current rayon pool, in order
+//! (the `blocks` module), ZIP by libdeflate (the `zip` module). A layer whose input compression is lossy (DWAA, DWAB, B44, B44A, PXR24 on
 //! float) is written as ZIP, so its untouched channels come back exactly as decoded
 //! ([`lossless_substitutions`]). Mip- and rip-mapped tiles (textures) and compressions the
 //! exr crate cannot decode (HTJ2K, ZSTD) are refused as unsupported.
@@ -27,6 +28,7 @@ pub mod exr;
 pub mod layers;
 pub mod passes;
 pub mod png;
+mod zip;
 
 pub use passes::{read_passes, NormalRange, PassKind, PassSource, PassSpec, PassUse, Passes};
 
