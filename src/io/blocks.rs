@@ -3,10 +3,10 @@
 //! The exr crate's own parallel reader and writer each start a thread pool of their own,
 //! as many threads as the machine has cores whatever `--threads` says, once per file (and
 //! once per frame being read when several are read at a time). Here the blocks are read
-//! from the file in order, handed out in batches to the current rayon pool (the command's
-//! `--threads`), and put into the image (or written to the file) in order again: the
-//! decoded image and the written bytes are those of the exr crate's sequential reader and
-//! writer, and at most a batch of blocks is held at a time.
+//! from the file in order, handed to the current rayon pool (the command's `--threads`) a
+//! few per thread at a time, and put into the image (or written to the file) in order
+//! again: the decoded image is the exr crate's, and the written bytes are those of its
+//! sequential writer for every compression but ZIP, which [`super::zip`] compresses.
 
 use exr::block::reader::ChunksReader;
 use exr::block::writer::ChunksWriter;
@@ -61,8 +61,8 @@ pub(crate) fn decode(file: impl Read + Seek + Send) -> Result<FlatImage> {
     })
 }
 
-/// Writes `file` as `file.write().non_parallel().to_buffered(out)` does, to the byte: the
-/// blocks in the order of each layer's line order.
+/// Writes `file` as `file.write().non_parallel().to_buffered(out)` does, the blocks in the
+/// order of each layer's line order: to the byte, but for ZIP blocks ([`super::zip`]).
 pub(crate) fn encode(file: &FlatImage, out: impl Write + Seek + Send) -> UnitResult {
     let headers = file.layer_data.infer_headers(&file.attributes);
     let layers = file.layer_data.create_writer(&headers);
@@ -97,10 +97,11 @@ fn parallel(headers: &[exr::meta::header::Header]) -> bool {
 struct Line<P, C, U> {
     produce: P,
     consume: C,
-    /// Items taken from `produce`, and handed to `consume` (or failed).
+    /// Items taken from `produce`.
     taken: usize,
     /// `produce` has ended (or failed): nothing more is taken.
     ended: bool,
+    /// Results handed to `consume` (or failed).
     given: usize,
     /// Results waiting for those before them, by index.
     ready: BTreeMap<usize, Result<U>>,

@@ -77,7 +77,8 @@ pub fn reconstruct(
 }
 
 /// The spatial half of every log weight, `−d·ln β`, for each offset of the largest window:
-/// the same operations [`super::aggregate::log_weight`] does on the distance, done once.
+/// the same operations `super::aggregate::log_weight` (a test twin) does on the distance,
+/// done once.
 struct Spatial {
     side: usize,
     terms: Vec<f64>,

@@ -1,13 +1,13 @@
 //! The paper preset's window statistics along the interior of a row, where every window
 //! is whole.
 //!
-//! Per pixel, [`stats::gather`], [`stats::mean_std`] and [`stats::median`] define them, and
-//! they stay the path near the image's borders and for windows other than 3×3, 5×5 and
-//! 7×7. Between the borders, row `y`'s pixels `r..width − r` all have whole m×m windows,
-//! and [`Windows`] hands out each pixel's window values at fixed offsets, so that one
-//! loop over the pixels does the same operations for each: the compiler vectorises it
-//! across neighbouring pixels. Each pixel's operations are those of the per-pixel path in
-//! the same order (f64 sums over the window row by row, left to right, beginning with the
+//! Per pixel, [`crate::stats::gather`], [`crate::stats::mean_std`] and
+//! [`crate::stats::median`] define them, and they stay the path near the image's borders
+//! and for windows other than 3×3, 5×5 and 7×7. Between the borders, row `y`'s pixels
+//! `r..width − r` all have whole m×m windows, and [`Windows`] hands out each pixel's
+//! window values at fixed offsets, so that one loop over the pixels does the same
+//! operations for each: the compiler vectorises it across neighbouring pixels. Each
+//! pixel's operations are those of the per-pixel path in the same order (f64 sums over the window row by row, left to right, beginning with the
 //! first value, as `Sum` does from −0.0), so the results are the same bits. The median of
 //! a 3×3 window is a sorting network of compare-exchanges, which picks the value
 //! `select_nth_unstable_by(total_cmp)` picks where the plane holds no NaN and no −0.0
