@@ -12,8 +12,9 @@
 //!
 //! EXR output is byte-identical from run to run (header attributes are written in name
 //! order). Its blocks are decompressed and compressed on the current rayon pool, in order
-//! (the `blocks` module), ZIP by libdeflate (the `zip` module). A layer whose input compression is lossy (DWAA, DWAB, B44, B44A, PXR24 on
-//! float) is written as ZIP, so its untouched channels come back exactly as decoded
+//! (the `blocks` module), ZIP by libdeflate (the `zip` module). A layer whose input
+//! compression is lossy (DWAA, DWAB, B44, B44A, PXR24 on float) is written as ZIP, so its
+//! untouched channels come back exactly as decoded
 //! ([`lossless_substitutions`]). Mip- and rip-mapped tiles (textures) and compressions the
 //! exr crate cannot decode (HTJ2K, ZSTD) are refused as unsupported.
 //!
