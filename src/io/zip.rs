@@ -2,7 +2,9 @@
 //! OpenEXR library writes it by default.
 //!
 //! The exr crate compresses with miniz_oxide at the same level; libdeflate gives files of
-//! about the same size (−3% to +1.3% on this project's frames) 1.5–2.9 times as fast.
+//! about the same size (+0.1% and +1.3% on the denoised checker and room frames) in less
+//! time (`cargo bench --bench denoise -- io/`: the ZIP frame's read and write, 117–118 ms
+//! before, 83–88 ms with it).
 //! A block is OpenEXR's: its little-endian bytes split into the even and the odd ones, each
 //! byte then replaced by its difference to the one before plus 128, and that zlib-wrapped;
 //! a block that would not get smaller is stored raw, as the format asks. Any other
