@@ -8,14 +8,17 @@
 //! again: the decoded image is the exr crate's, and the written bytes are those of its
 //! sequential writer for every compression but ZIP, which [`super::zip`] compresses.
 
+use super::exr::SampleType;
 use exr::block::reader::ChunksReader;
 use exr::block::writer::ChunksWriter;
-use exr::block::UncompressedBlock;
+use exr::block::{BlockIndex, UncompressedBlock};
 use exr::error::{Result, UnitResult};
 use exr::image::read::image::{LayersReader, ReadLayers};
 use exr::image::write::layers::{LayersWriter, WritableLayers};
+use exr::image::write::samples::{SamplesWriter, WritableSamples};
 use exr::image::FlatImage;
-use exr::prelude::ReadChannels;
+use exr::meta::header::Header;
+use exr::prelude::{f16, ReadChannels};
 use std::collections::BTreeMap;
 use std::io::{Read, Seek, Write};
 use std::sync::Mutex;
@@ -61,9 +64,26 @@ pub(crate) fn decode(file: impl Read + Seek + Send) -> Result<FlatImage> {
     })
 }
 
+/// Channels of one layer that are written from planes given beside the file instead of
+/// from its own samples: the image being written, which is then not copied into the file
+/// first (a copy of a 1920×1080 RGB float frame is 10 ms of fresh memory here).
+pub(crate) struct Given<'a> {
+    /// The layer's index in the file.
+    pub(crate) layer: usize,
+    /// Per channel of the layer (in its list's order): the plane it is written from, row
+    /// after row over the layer's size, and the type it is stored as. The channel's own
+    /// samples must then be an empty list of that type, which the headers are made from.
+    pub(crate) planes: Vec<Option<(&'a [f32], SampleType)>>,
+}
+
 /// Writes `file` as `file.write().non_parallel().to_buffered(out)` does, the blocks in the
-/// order of each layer's line order: to the byte, but for ZIP blocks ([`super::zip`]).
-pub(crate) fn encode(file: &FlatImage, out: impl Write + Seek + Send) -> UnitResult {
+/// order of each layer's line order: to the byte, but for ZIP blocks ([`super::zip`]). The
+/// channels in `given` are written from its planes (half values as [`to_half`] makes them).
+pub(crate) fn encode(
+    file: &FlatImage,
+    given: Option<&Given>,
+    out: impl Write + Seek + Send,
+) -> UnitResult {
     let headers = file.layer_data.infer_headers(&file.attributes);
     let layers = file.layer_data.create_writer(&headers);
     exr::block::write(out, headers, true, |meta, writer| {
@@ -72,7 +92,12 @@ pub(crate) fn encode(file: &FlatImage, out: impl Write + Seek + Send) -> UnitRes
             parallel(&meta.headers),
             || order.next().map(Ok),
             |(index_in_header, index)| {
-                let data = layers.extract_uncompressed_block(&meta.headers, index);
+                let data = match given {
+                    Some(given) if given.layer == index.layer => {
+                        extract_given(file, &meta.headers[index.layer], given, index)
+                    }
+                    _ => layers.extract_uncompressed_block(&meta.headers, index),
+                };
                 let block = UncompressedBlock { index, data };
                 Ok((
                     index_in_header,
@@ -81,6 +106,54 @@ pub(crate) fn encode(file: &FlatImage, out: impl Write + Seek + Send) -> UnitRes
             },
             |(index_in_header, chunk)| writer.write_chunk(index_in_header, chunk),
         )
+    })
+}
+
+/// The uncompressed bytes of a block of `given`'s layer, as the exr crate lays them out
+/// (each line of the block, and within it each channel's samples in native byte order):
+/// the given channels from their planes, the others from the file's samples.
+fn extract_given(file: &FlatImage, header: &Header, given: &Given, index: BlockIndex) -> Vec<u8> {
+    let width = header.layer_size.width();
+    let channels = &file.layer_data[index.layer].channel_data.list;
+    UncompressedBlock::collect_block_data_from_lines(&header.channels, index, |line| {
+        let at = &line.location;
+        match given.planes[at.channel] {
+            Some((plane, ty)) => {
+                let start = at.position.y() * width + at.position.x();
+                put_line(&plane[start..][..at.sample_count], ty, line.value);
+            }
+            None => channels[at.channel]
+                .sample_data
+                .create_samples_writer(header)
+                .extract_line(line),
+        }
+    })
+}
+
+/// `values` as samples of type `ty` in native byte order, into `bytes` (as long as they).
+fn put_line(values: &[f32], ty: SampleType, bytes: &mut [u8]) {
+    match ty {
+        SampleType::F32 => bytes
+            .chunks_exact_mut(4)
+            .zip(values)
+            .for_each(|(b, v)| b.copy_from_slice(&v.to_ne_bytes())),
+        SampleType::F16 => bytes
+            .chunks_exact_mut(2)
+            .zip(values)
+            .for_each(|(b, &v)| b.copy_from_slice(&to_half(v).to_ne_bytes())),
+    }
+}
+
+/// The largest finite half-float value.
+const F16_MAX: f32 = 65504.0;
+
+/// A value stored as half: a finite one beyond half's range becomes its largest finite
+/// value (±65504), not infinity.
+fn to_half(v: f32) -> f16 {
+    f16::from_f32(if v.is_finite() {
+        v.clamp(-F16_MAX, F16_MAX)
+    } else {
+        v
     })
 }
 
@@ -229,7 +302,7 @@ mod tests {
 
     fn ours(image: &FlatImage) -> Vec<u8> {
         let mut out = Cursor::new(Vec::new());
-        encode(image, &mut out).unwrap();
+        encode(image, None, &mut out).unwrap();
         out.into_inner()
     }
 
@@ -427,6 +500,89 @@ mod tests {
             assert_eq!(written == file, !is_zip(&encoding), "{encoding:?}");
             if encoding.line_order == LineOrder::Increasing {
                 assert!(exr_write(&image, true) == file, "{encoding:?}");
+            }
+        }
+    }
+
+    /// Planes for the channels of `layer` named in `names`, with values beyond half's range,
+    /// infinities and NaN among them; and `file` with those channels filled from them as
+    /// the samples they are stored as, the way they were written before [`Given`].
+    fn given_and_filled<'a>(
+        file: &FlatImage,
+        layer: usize,
+        names: &[&str],
+        planes: &'a mut Vec<Vec<f32>>,
+    ) -> (FlatImage, FlatImage, Given<'a>) {
+        let (mut empty, mut filled) = (file.clone(), file.clone());
+        let list = &file.layer_data[layer].channel_data.list;
+        let odd = [
+            70000.0,
+            -1e9,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -0.0,
+        ];
+        let mut types = Vec::new();
+        for (ci, c) in list.iter().enumerate() {
+            if !names.iter().any(|n| c.name.eq(n)) {
+                types.push(None);
+                continue;
+            }
+            let mut plane: Vec<f32> = match &c.sample_data {
+                FlatSamples::F16(v) => v.iter().map(|h| h.to_f32()).collect(),
+                FlatSamples::F32(v) => v.clone(),
+                FlatSamples::U32(_) => unreachable!(),
+            };
+            let n = plane.len();
+            for (i, o) in odd.iter().enumerate() {
+                plane[(i * 29 + ci * 5) % n] = *o;
+            }
+            let (ty, stored, none) = match c.sample_data {
+                FlatSamples::F16(_) => (
+                    SampleType::F16,
+                    FlatSamples::F16(plane.iter().map(|&v| to_half(v)).collect()),
+                    FlatSamples::F16(Vec::new()),
+                ),
+                _ => (
+                    SampleType::F32,
+                    FlatSamples::F32(plane.clone()),
+                    FlatSamples::F32(Vec::new()),
+                ),
+            };
+            filled.layer_data[layer].channel_data.list[ci].sample_data = stored;
+            empty.layer_data[layer].channel_data.list[ci].sample_data = none;
+            planes.push(plane);
+            types.push(Some(ty));
+        }
+        let mut planes = planes.iter();
+        let planes = types
+            .into_iter()
+            .map(|t| t.map(|ty| (planes.next().unwrap().as_slice(), ty)))
+            .collect();
+        (empty, filled, Given { layer, planes })
+    }
+
+    #[test]
+    fn given_planes_write_what_the_filled_file_writes() {
+        // half R, G, B and float A in the first part, float Z in the second, partial blocks
+        for encoding in encodings() {
+            let file = two_parts(37, 45, encoding);
+            for (layer, names) in [
+                (0, &["R", "G", "B", "A"][..]),
+                (0, &["G", "B"][..]),
+                (1, &["Z"][..]),
+            ] {
+                let mut planes = Vec::new();
+                let (empty, filled, given) = given_and_filled(&file, layer, names, &mut planes);
+                let mut out = Cursor::new(Vec::new());
+                pool(2)
+                    .install(|| encode(&empty, Some(&given), &mut out))
+                    .unwrap();
+                assert!(
+                    canonical(out.into_inner()) == canonical(ours(&filled)),
+                    "{encoding:?}, part {layer}, {names:?}"
+                );
             }
         }
     }

@@ -10,14 +10,15 @@
 //! a finite value beyond half's range is written as ±65504, not infinity. An EXR made from
 //! a PNG is one float layer with lossless ZIP compression (16 lines a block).
 
+use super::blocks::Given;
 use super::layers::{self, Group, PartView};
 use super::{atomic, check_size, Decoded, Footprint, Limits, Source};
 use crate::error::{Error, Result};
 use crate::image::{Image, Transfer};
 use exr::meta::attribute::LevelMode;
 use exr::prelude::{
-    f16, AnyChannel, AnyChannels, Blocks, Compression, Encoding, FlatSamples, Image as ExrImage,
-    Layer, LayerAttributes, LineOrder, SmallVec,
+    AnyChannel, AnyChannels, Blocks, Compression, Encoding, FlatSamples, Image as ExrImage, Layer,
+    LayerAttributes, LineOrder, SmallVec,
 };
 use std::borrow::Cow;
 use std::fs::File;
@@ -634,31 +635,20 @@ fn from_flat(mut file: FlatImage, layer_name: Option<&str>) -> Result<Decoded> {
     })
 }
 
-/// The largest finite half-float value.
-const F16_MAX: f32 = 65504.0;
-
-fn samples(plane: &[f32], ty: SampleType) -> FlatSamples {
+/// An empty list of samples of type `ty`: what a channel written from a plane of its own
+/// holds while it is written ([`super::blocks::Given`]), for its header's sample type.
+fn empty_samples(ty: SampleType) -> FlatSamples {
     match ty {
-        // Finite values beyond half's range become its largest finite value, not infinity.
-        SampleType::F16 => FlatSamples::F16(
-            plane
-                .iter()
-                .map(|&v| {
-                    f16::from_f32(if v.is_finite() {
-                        v.clamp(-F16_MAX, F16_MAX)
-                    } else {
-                        v
-                    })
-                })
-                .collect(),
-        ),
-        SampleType::F32 => FlatSamples::F32(plane.to_vec()),
+        SampleType::F16 => FlatSamples::F16(Vec::new()),
+        SampleType::F32 => FlatSamples::F32(Vec::new()),
     }
 }
 
 /// Writes `image` as EXR: into the structure of `source` when the input was an EXR,
-/// else as a new single-layer float file. The source's beauty channels are filled with
-/// the image for the write and emptied again afterwards (nothing else is copied).
+/// else as a new single-layer float file. The image's planes are written as they are,
+/// with nothing copied into the file first: the source's beauty channels stand empty
+/// (of their stored type while it is written) and the blocks take their samples from the
+/// image ([`super::blocks::Given`]).
 pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Result<()> {
     let img = if image.transfer == Transfer::Linear {
         Cow::Borrowed(image)
@@ -666,8 +656,8 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
         Cow::Owned(image.to_transfer(Transfer::Linear))
     };
     let Some(src) = source else {
-        let file = new_file(&img);
-        return write_file(path, &file);
+        let (file, given) = new_file(&img);
+        return write_file(path, &file, Some(&given));
     };
     let layer = &mut src.file.layer_data[src.layer];
     if layer.size.0 != img.width || layer.size.1 != img.height || src.color.len() != img.color.len()
@@ -676,47 +666,59 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
             "the image no longer matches its EXR source".into(),
         ));
     }
-    let mut types = src.types.iter();
-    let mut filled = Vec::new();
-    for (&ci, plane) in src.color.iter().zip(&img.color) {
-        layer.channel_data.list[ci].sample_data =
-            samples(plane, *types.next().expect("one type per channel"));
-        filled.push(ci);
+    let alpha = src.alpha.zip(img.alpha.as_deref());
+    let filled = src
+        .color
+        .iter()
+        .copied()
+        .zip(img.color.iter().map(|p| p.as_slice()));
+    let mut planes = vec![None; layer.channel_data.list.len()];
+    for ((ci, plane), &ty) in filled.chain(alpha).zip(&src.types) {
+        layer.channel_data.list[ci].sample_data = empty_samples(ty);
+        planes[ci] = Some((plane, ty));
     }
-    if let (Some(ai), Some(a)) = (src.alpha, &img.alpha) {
-        layer.channel_data.list[ai].sample_data =
-            samples(a, *types.next().expect("one type per channel"));
-        filled.push(ai);
-    }
-    let result = write_file(path, &src.file);
+    let given = Given {
+        layer: src.layer,
+        planes,
+    };
+    let result = write_file(path, &src.file, Some(&given));
     let layer = &mut src.file.layer_data[src.layer];
-    for ci in filled {
-        layer.channel_data.list[ci].sample_data = FlatSamples::F32(Vec::new());
+    for (ci, p) in given.planes.iter().enumerate() {
+        if p.is_some() {
+            layer.channel_data.list[ci].sample_data = FlatSamples::F32(Vec::new());
+        }
     }
     result
 }
 
-fn write_file(path: &Path, file: &FlatImage) -> Result<()> {
+fn write_file(path: &Path, file: &FlatImage, given: Option<&Given>) -> Result<()> {
     atomic::write_with_fixup(
         path,
-        |out| super::blocks::encode(file, out).map_err(exr_err),
+        |out| super::blocks::encode(file, given, out).map_err(exr_err),
         canonicalize_headers,
     )
 }
 
-fn new_file(img: &Image) -> FlatImage {
+/// A new float file for `img` (channels `R, G, B` or `Y`, and `A`), its channels to be
+/// written from the image's planes.
+fn new_file(img: &Image) -> (FlatImage, Given<'_>) {
     let names: &[&str] = if img.color.len() == 3 {
         &["R", "G", "B"]
     } else {
         &["Y"]
     };
-    let mut list: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
-    for (name, plane) in names.iter().zip(&img.color) {
-        list.push(AnyChannel::new(*name, FlatSamples::F32(plane.clone())));
-    }
+    let mut named: Vec<(&str, &[f32])> = names
+        .iter()
+        .zip(&img.color)
+        .map(|(n, p)| (*n, p.as_slice()))
+        .collect();
     if let Some(a) = &img.alpha {
-        list.push(AnyChannel::new("A", FlatSamples::F32(a.clone())));
+        named.push(("A", a));
     }
+    let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = named
+        .iter()
+        .map(|(name, _)| AnyChannel::new(*name, empty_samples(SampleType::F32)))
+        .collect();
     let encoding = Encoding {
         compression: Compression::ZIP16,
         blocks: Blocks::ScanLines,
@@ -728,8 +730,21 @@ fn new_file(img: &Image) -> FlatImage {
         encoding,
         AnyChannels::sort(list),
     );
+    // the channels as the file lists them (by name), each with its plane
+    let planes = layer
+        .channel_data
+        .list
+        .iter()
+        .map(|c| {
+            let plane = named.iter().find(|(n, _)| c.name.eq(n)).map(|(_, p)| *p);
+            plane.map(|p| (p, SampleType::F32))
+        })
+        .collect();
     let single = ExrImage::from_layer(layer);
     let mut layers: exr::image::Layers<AnyChannels<FlatSamples>> = SmallVec::new();
     layers.push(single.layer_data);
-    ExrImage::from_layers(single.attributes, layers)
+    (
+        ExrImage::from_layers(single.attributes, layers),
+        Given { layer: 0, planes },
+    )
 }
