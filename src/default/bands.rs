@@ -18,7 +18,7 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params, rows: usize) -> Re
     let clamped = guides.albedo.as_deref().map_or(0, features::clamped);
     assemble(input, guides, &bands, clamped, |image, guides| {
         let frame = super::prepare(image, guides, p, Some(&given))?;
-        super::finish(image, &frame, p)
+        super::finish(image, super::Held::Given(Box::new(frame)), p)
     })
 }
 

@@ -88,7 +88,7 @@ const FIRST_GUIDE_RADIUS: usize = 1;
 /// (alpha untouched).
 pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised> {
     let frame = prepare(input, guides, p, None)?;
-    finish(input, &frame, p)
+    finish(input, Held::Given(Box::new(frame)), p)
 }
 
 /// One frame taken through the default preset's stages up to its second pass: what the
@@ -491,7 +491,7 @@ pub(crate) fn finish_temporal(
 ) -> Result<Denoised> {
     let mut moved = moved_neighbours(centre, others);
     if moved.is_empty() {
-        return finish(input, centre, p);
+        return finish(input, Held::Lent(centre), p);
     }
     // sparks that recur in the same place across the frames are light (a caustic, a small
     // highlight), not noise: each frame's are put back, so that the frames average them
@@ -603,7 +603,8 @@ pub(crate) fn finish_temporal(
         (&[][..], Vec::new())
     };
     drop(mismatch);
-    let mut out = second_pass(input, &acc, blocks, &penalties, given.as_ref(), p)?;
+    let acc = Held::Given(Box::new(acc));
+    let mut out = second_pass(input, acc, blocks, &penalties, given.as_ref(), p)?;
     out.summary.neighbour_frames = converted.len();
     out.summary.motion_vectors = along_vectors;
     Ok(out)
@@ -645,10 +646,42 @@ impl InCentreUnits<'_> {
 
 /// The second pass (3.5) of `centre`, a frame prepared from `input`, alone; the result
 /// back to the input's values.
-pub(crate) fn finish(input: &Image, centre: &Prepared, p: &Params) -> Result<Denoised> {
+pub(crate) fn finish(input: &Image, centre: Held, p: &Params) -> Result<Denoised> {
     let (nc, w, h) = (centre.values.len(), centre.width, centre.height);
     let given = energy::given_back(std::slice::from_ref(&centre.taken), nc, w, h);
     second_pass(input, centre, &[], &[], given.as_ref(), p)
+}
+
+/// The frame a second pass filters: lent, when it also serves the frames around it
+/// (temporal filtering) and so stays whole, or given, when its working planes (the
+/// values, their z and the guide: about nine float planes of an RGB frame) can go as soon
+/// as the pass has read them, before the non-local or wide pass and the output's
+/// conversion run beside what the pass made. Either way the result is the same.
+pub(crate) enum Held<'a> {
+    Lent(&'a Prepared),
+    Given(Box<Prepared>),
+}
+
+impl std::ops::Deref for Held<'_> {
+    type Target = Prepared;
+
+    fn deref(&self) -> &Prepared {
+        match self {
+            Held::Lent(p) => p,
+            Held::Given(p) => p,
+        }
+    }
+}
+
+impl Held<'_> {
+    /// Lets the working planes of a given frame go (a lent one is kept).
+    fn release(&mut self) {
+        if let Held::Given(p) = self {
+            p.values = Vec::new();
+            p.z = Vec::new();
+            p.guide = Vec::new();
+        }
+    }
 }
 
 /// The second pass of `centre`, taking samples also from `converted`, neighbouring frames
@@ -657,7 +690,7 @@ pub(crate) fn finish(input: &Image, centre: &Prepared, p: &Params) -> Result<Den
 /// ([`energy::given_back`]).
 fn second_pass(
     input: &Image,
-    centre: &Prepared,
+    mut centre: Held,
     converted: &[InCentreUnits],
     penalties: &[Vec<f32>],
     given: Option<&Vec<Vec<f32>>>,
@@ -700,9 +733,9 @@ fn second_pass(
         noisy: Some(&mut noisy_mask[..]),
     };
     let windows = (p.window, p.max_window);
-    let space = &centre.space;
+    let space = centre.space.clone();
     // 5: the guide, too, from every frame where it matches
-    let merged;
+    let mut merged = Vec::new();
     let guide = if other_inputs.is_empty() {
         &centre.guide[..]
     } else {
@@ -712,29 +745,33 @@ fn second_pass(
     };
     // 3.5, pass 3: the non-local pass, where the texture it gives way to was measured
     let non_local = !centre.texture.is_empty();
+    let wide = centre.features.wide(nc).is_some();
+    // straight to the input's values when nothing follows the pass
+    let direct = !wide && given.is_none() && !non_local;
+    if direct {
+        pass::run(&second_pass, guide, windows, p, outputs, |u| {
+            space.to_output(u)
+        })?;
+    } else {
+        pass::run(&second_pass, guide, windows, p, outputs, |u| {
+            space.to_linear(u)
+        })?;
+    }
+    drop(merged);
+    centre.release();
     match centre.features.wide(nc) {
-        None if given.is_none() && !non_local => {
-            pass::run(&second_pass, guide, windows, p, outputs, |u| {
-                space.to_output(u)
-            })?
-        }
+        _ if direct => {}
         None => {
-            pass::run(&second_pass, guide, windows, p, outputs, |u| {
-                space.to_linear(u)
-            })?;
             if non_local {
                 let sigma_i = p.sigma_i as f32;
                 let (inv, tex) = (&centre.inv_sigma, &centre.texture);
                 nonlocal::non_local(&mut out, w, h, inv, sigma_i, tex);
             }
-            give_back(&mut out, given, space);
+            give_back(&mut out, given, &space);
         }
         Some(wide) => {
             // 4.4: the wide pass on the linear working values (divided by the albedo, for
             // an RGB beauty), then back to the input's
-            pass::run(&second_pass, guide, windows, p, outputs, |u| {
-                space.to_linear(u)
-            })?;
             if let Some(d) = &wide.demodulate {
                 d.divide(&mut out);
             }
@@ -742,7 +779,7 @@ fn second_pass(
             if let Some(d) = &wide.demodulate {
                 d.multiply(&mut out);
             }
-            give_back(&mut out, given, space);
+            give_back(&mut out, given, &space);
         }
     }
     let firefly_mask = centre.firefly_mask.clone();
