@@ -237,8 +237,8 @@ fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
 /// Memory a frame takes besides its decoded file, in float planes per beauty channel
 /// (colour and alpha), by method: the filters' working planes and the output. Chosen from
 /// the peak RSS of whole runs (README, Guarantees): on a 4096x4096 float RGB frame the
-/// default preset peaks at 1.11 GB against an estimate of 1.67 GB, the paper preset and
-/// the bilateral filter at 0.63 and 1.01 GB against 1.47 GB.
+/// default preset peaks at 1.38 GB against an estimate of 1.71 GB, the paper preset and
+/// the bilateral filter at 0.58 and 1.01 GB against 1.51 GB.
 fn working_planes(method: &Method) -> u64 {
     match method {
         Method::Awam(p) if p.preset == crate::Preset::Default => 5,
