@@ -646,9 +646,8 @@ fn empty_samples(ty: SampleType) -> FlatSamples {
 
 /// Writes `image` as EXR: into the structure of `source` when the input was an EXR,
 /// else as a new single-layer float file. The image's planes are written as they are,
-/// with nothing copied into the file first: the source's beauty channels stand empty
-/// (of their stored type while it is written) and the blocks take their samples from the
-/// image ([`super::blocks::Given`]).
+/// with nothing copied into the source first (its beauty channels stand empty while the
+/// file's blocks take their samples from the image).
 pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Result<()> {
     let img = if image.transfer == Transfer::Linear {
         Cow::Borrowed(image)
