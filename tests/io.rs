@@ -162,6 +162,42 @@ fn exr_file(
 }
 
 #[test]
+fn an_image_whose_alpha_does_not_match_its_exr_source_is_refused() {
+    // the source's beauty samples were taken out when it was read: an image without the
+    // alpha it came with (or with one it did not) cannot be put back into it
+    let d = tmp();
+    for alpha in [true, false] {
+        let src = d.path().join(format!("in_{alpha}.exr"));
+        exr_file(SampleType::F16, Compression::ZIP16, alpha, true)
+            .write()
+            .to_file(&src)
+            .unwrap();
+        let mut decoded = io::read(&src, u64::MAX).unwrap();
+        let im = &decoded.image;
+        let other_alpha = match &im.alpha {
+            Some(_) => None,
+            None => Some(vec![1.0; im.width * im.height]),
+        };
+        let changed = Image::new(
+            im.width,
+            im.height,
+            im.color.clone(),
+            other_alpha,
+            im.transfer,
+        )
+        .unwrap();
+        let out = d.path().join("out.exr");
+        let err = io::write(&out, &changed, Some(&mut decoded.source)).unwrap_err();
+        assert!(err.to_string().contains("no longer matches"), "{err}");
+        assert!(!out.exists());
+        // the source is still whole: the image it came with writes
+        io::write(&out, &decoded.image, Some(&mut decoded.source)).unwrap();
+        assert!(out.exists());
+        std::fs::remove_file(&out).unwrap();
+    }
+}
+
+#[test]
 fn exr_keeps_sample_type_compression_alpha_and_other_channels() {
     let d = tmp();
     let cases = [

@@ -659,7 +659,12 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
         return write_file(path, &file, Some(&given));
     };
     let layer = &mut src.file.layer_data[src.layer];
-    if layer.size.0 != img.width || layer.size.1 != img.height || src.color.len() != img.color.len()
+    // the source's beauty samples were taken out when it was read: every one of them must
+    // come back from the image (an alpha left out would be written from nothing)
+    if layer.size.0 != img.width
+        || layer.size.1 != img.height
+        || src.color.len() != img.color.len()
+        || src.alpha.is_some() != img.alpha.is_some()
     {
         return Err(Error::InvalidParameter(
             "the image no longer matches its EXR source".into(),
