@@ -66,7 +66,8 @@ pub(crate) fn decode(file: impl Read + Seek + Send) -> Result<FlatImage> {
 
 /// Channels of one layer that are written from planes given beside the file instead of
 /// from its own samples: the image being written, which is then not copied into the file
-/// first (a copy of a 1920×1080 RGB float frame is 10 ms of fresh memory here).
+/// first (the io bench's uncompressed read and write took 71 ms with that copy, 54–60 ms
+/// without, README "Speed").
 pub(crate) struct Given<'a> {
     /// The layer's index in the file.
     pub(crate) layer: usize,
