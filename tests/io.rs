@@ -162,6 +162,41 @@ fn exr_file(
 }
 
 #[test]
+fn a_new_exr_takes_one_or_three_colour_channels_and_refuses_others() {
+    let d = tmp();
+    let (w, h) = (5, 4);
+    for (n, alpha) in [
+        (1, false),
+        (1, true),
+        (3, false),
+        (3, true),
+        (2, false),
+        (4, true),
+    ] {
+        let color: Vec<Vec<f32>> = (0..n)
+            .map(|c| (0..w * h).map(|i| (i * 3 + c) as f32 * 0.25).collect())
+            .collect();
+        let a = alpha.then(|| vec![0.5; w * h]);
+        let img = Image::new(w, h, color, a, Transfer::Linear).unwrap();
+        let out = d.path().join(format!("new_{n}_{alpha}.exr"));
+        let result = io::write(&out, &img, None);
+        if n == 2 || n == 4 {
+            let err = result.unwrap_err();
+            assert!(
+                err.to_string().contains(&format!("{n} colour channels")),
+                "{err}"
+            );
+            assert!(!out.exists());
+            continue;
+        }
+        result.unwrap();
+        let back = io::read(&out, u64::MAX).unwrap();
+        assert_eq!(back.image.color, img.color, "{n} channels, alpha {alpha}");
+        assert_eq!(back.image.alpha, img.alpha);
+    }
+}
+
+#[test]
 fn an_image_whose_alpha_does_not_match_its_exr_source_is_refused() {
     // the source's beauty samples were taken out when it was read: an image without the
     // alpha it came with (or with one it did not) cannot be put back into it

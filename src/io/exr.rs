@@ -655,7 +655,7 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
         Cow::Owned(image.to_transfer(Transfer::Linear))
     };
     let Some(src) = source else {
-        let (file, given) = new_file(&img);
+        let (file, given) = new_file(&img)?;
         return write_file(path, &file, Some(&given));
     };
     let layer = &mut src.file.layer_data[src.layer];
@@ -704,12 +704,17 @@ fn write_file(path: &Path, file: &FlatImage, given: Option<&Given>) -> Result<()
 }
 
 /// A new float file for `img` (channels `R, G, B` or `Y`, and `A`), its channels to be
-/// written from the image's planes.
-fn new_file(img: &Image) -> (FlatImage, Given<'_>) {
-    let names: &[&str] = if img.color.len() == 3 {
-        &["R", "G", "B"]
-    } else {
-        &["Y"]
+/// written from the image's planes; an image of another number of colour channels is
+/// refused rather than cut short.
+fn new_file(img: &Image) -> Result<(FlatImage, Given<'_>)> {
+    let names: &[&str] = match img.color.len() {
+        1 => &["Y"],
+        3 => &["R", "G", "B"],
+        n => {
+            return Err(Error::Unsupported(format!(
+                "a new EXR of {n} colour channels (it takes 1, Y, or 3, R, G, B)"
+            )))
+        }
     };
     let mut named: Vec<(&str, &[f32])> = names
         .iter()
@@ -747,8 +752,8 @@ fn new_file(img: &Image) -> (FlatImage, Given<'_>) {
     let single = ExrImage::from_layer(layer);
     let mut layers: exr::image::Layers<AnyChannels<FlatSamples>> = SmallVec::new();
     layers.push(single.layer_data);
-    (
+    Ok((
         ExrImage::from_layers(single.attributes, layers),
         Given { layer: 0, planes },
-    )
+    ))
 }

@@ -515,7 +515,9 @@ pub fn info(path: &Path, layer: Option<&str>) -> Result<FileInfo> {
 /// Writes `image` to `path` in the format of its extension, atomically. With the `source`
 /// of the input, an EXR keeps the input's layers, sample types and compression (a lossy
 /// one becomes ZIP, see [`lossless_substitutions`]) and a PNG keeps the input's bit depth.
-/// An EXR source's beauty channels are filled in place for the write (no copy of the file).
+/// An EXR source's beauty channels are written from the image's planes (nothing is
+/// copied into the source). A new EXR takes one colour channel (`Y`) or three (`R, G, B`),
+/// and alpha; other counts are refused, as a PNG refuses what it cannot hold.
 pub fn write(path: &Path, image: &Image, source: Option<&mut Source>) -> Result<()> {
     match Format::from_path(path)? {
         Format::Png => {
