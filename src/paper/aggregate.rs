@@ -5,6 +5,8 @@
 //! normalised in the log domain (subtracting the largest exponent), which is the same
 //! quantity but cannot underflow to 0/0 when every `s_k` is tiny (bright linear EXR values).
 
+use super::exp::exp_nonpositive;
+
 /// Values below this are raised to it before a power mean with κ ≤ 0 (docs/algorithm.md 1.5).
 pub const EPSILON: f64 = 1e-6;
 
@@ -26,18 +28,28 @@ pub fn photometric(value: f64, centre: f64, sigma_i: f64) -> f64 {
     (value - centre).abs() / sigma_i
 }
 
-/// Turns log weights into normalised weights in place (they sum to 1).
+/// Turns log weights into normalised weights in place (they sum to 1), with the crate's
+/// own [`exp_nonpositive`] (the largest weight's exponent is 0, whose exp is exactly 1).
 pub fn normalize_log_weights(w: &mut [f64]) {
     let max = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let mut sum = 0.0;
     for v in w.iter_mut() {
-        // exp(±0) is 1 exactly (C's Annex F); the largest weight needs no call
-        let d = *v - max;
-        *v = if d == 0.0 { 1.0 } else { d.exp() };
+        *v = exp_nonpositive(*v - max);
         sum += *v;
     }
     for v in w.iter_mut() {
         *v /= sum;
+    }
+}
+
+/// `p` raised to `floor`: `floor` itself for −0.0 and NaN, where `f64::max` may give either
+/// operand's zero (and does not give the same one in every build of a loop).
+#[inline(always)]
+pub fn at_least(p: f64, floor: f64) -> f64 {
+    if p > floor {
+        p
+    } else {
+        floor
     }
 }
 
@@ -51,13 +63,13 @@ pub fn power_mean(values: &[f64], weights: &[f64], kappa: f64) -> f64 {
     } else {
         0.0
     };
-    let clamp = |p: f64| p.max(floor);
+    let clamp = |p: f64| at_least(p, floor);
     if kappa == 1.0 {
+        // from −0.0, the identity of IEEE addition, as `Sum` does
         values
             .iter()
             .zip(weights)
-            .map(|(&p, &w)| w * clamp(p))
-            .sum()
+            .fold(-0.0, |s, (&p, &w)| s + w * clamp(p))
     } else if kappa.abs() < KAPPA_ZERO {
         values
             .iter()
@@ -85,7 +97,7 @@ pub fn power_mean(values: &[f64], weights: &[f64], kappa: f64) -> f64 {
 /// underflow: `M(p) = c · M(p / c)` with c the largest value (κ > 0) or the smallest
 /// (κ < 0), so that every `(p / c)^κ` is at most 1 and the one of c is 1.
 fn scaled_power_mean(values: &[f64], weights: &[f64], kappa: f64, floor: f64) -> f64 {
-    let clamped = values.iter().map(|&p| p.max(floor));
+    let clamped = values.iter().map(|&p| at_least(p, floor));
     let c = if kappa > 0.0 {
         clamped.fold(0.0, f64::max)
     } else {
@@ -97,7 +109,7 @@ fn scaled_power_mean(values: &[f64], weights: &[f64], kappa: f64, floor: f64) ->
     let s: f64 = values
         .iter()
         .zip(weights)
-        .map(|(&p, &w)| w * (p.max(floor) / c).powf(kappa))
+        .map(|(&p, &w)| w * (at_least(p, floor) / c).powf(kappa))
         .sum();
     let m = c * s.powf(1.0 / kappa);
     if m.is_finite() {

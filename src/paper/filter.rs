@@ -7,14 +7,17 @@
 //! empty `S` leaves the pixel at its `A1` value; otherwise it becomes the weighted power
 //! mean of `S` with spatial × photometric weights against the centre's `A1` value.
 
-use super::aggregate::{normalize_log_weights, photometric, power_mean};
+use super::aggregate::{at_least, normalize_log_weights, photometric, power_mean};
+use super::exp::exp_nonpositive;
+use crate::cpu::Isa;
+use crate::default::pass::reconstruct_row_on;
 use crate::params::Params;
 use crate::stats::span;
 use rayon::prelude::*;
 
 /// Scratch for one noisy pixel, reused across a row.
 #[derive(Default)]
-struct Scratch {
+pub(crate) struct Scratch {
     values: Vec<f64>,
     weights: Vec<f64>,
 }
@@ -59,27 +62,227 @@ pub fn reconstruct(
     p: &Params,
     out: &mut [f32],
 ) {
+    reconstruct_on(Isa::detect(), a1, noisy, width, height, p, out);
+}
+
+/// [`reconstruct`] with its rows built for `isa`.
+fn reconstruct_on(
+    isa: Isa,
+    a1: &[f32],
+    noisy: &[u8],
+    width: usize,
+    height: usize,
+    p: &Params,
+    out: &mut [f32],
+) {
     debug_assert_eq!(a1.len(), width * height);
     let spatial = Spatial::new(p);
     out.par_chunks_mut(width)
         .enumerate()
         .for_each_init(Scratch::default, |s, (y, orow)| {
-            // every pixel keeps its A1 value but the noisy ones
-            orow.copy_from_slice(&a1[y * width..][..width]);
-            for (x, _) in noisy[y * width..][..width]
-                .iter()
-                .enumerate()
-                .filter(|(_, &b)| b != 0)
-            {
-                orow[x] = reconstruct_pixel(a1, noisy, width, height, x, y, p, &spatial, s);
-            }
+            reconstruct_row_on(isa, a1, noisy, width, height, y, p, &spatial, s, orow);
         });
+}
+
+/// Row `y` of [`reconstruct`]. The noisy interior pixels whose 3×3 windows need no growth
+/// (the paper preset's common case) go through [`Ring`] sixteen at a time; every other one
+/// through [`reconstruct_pixel`]. Both take the same steps in the same order, so which one a
+/// pixel goes through does not change its bits (the tests check it).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn row(
+    a1: &[f32],
+    noisy: &[u8],
+    width: usize,
+    height: usize,
+    y: usize,
+    p: &Params,
+    spatial: &Spatial,
+    s: &mut Scratch,
+    orow: &mut [f32],
+) {
+    // every pixel keeps its A1 value but the noisy ones
+    orow.copy_from_slice(&a1[y * width..][..width]);
+    let interior_row = p.window == 3 && y > 0 && y + 1 < height;
+    let mut ring = Ring::new(spatial, interior_row);
+    for (x, _) in noisy[y * width..][..width]
+        .iter()
+        .enumerate()
+        .filter(|(_, &b)| b != 0)
+    {
+        if interior_row && x > 0 && x + 1 < width {
+            match ring.take(a1, noisy, width, x, y, p) {
+                Taken::Held => {
+                    if ring.n == GROUP {
+                        ring.flush(p, s, orow);
+                    }
+                    continue;
+                }
+                // S is empty and stays so: the pixel keeps its A1 value
+                Taken::Empty => continue,
+                Taken::Grows => {}
+            }
+        }
+        orow[x] = reconstruct_pixel(a1, noisy, width, height, x, y, p, spatial, s);
+    }
+    ring.flush(p, s, orow);
+}
+
+/// The pixels [`Ring`] filters together.
+const GROUP: usize = 16;
+
+/// The 3×3 neighbours of a pixel in raster order, as (dx + 1, dy + 1).
+const RING3: [(usize, usize); 8] = [
+    (0, 0),
+    (1, 0),
+    (2, 0),
+    (0, 1),
+    (2, 1),
+    (0, 2),
+    (1, 2),
+    (2, 2),
+];
+
+/// What [`Ring::take`] did with a noisy pixel.
+enum Taken {
+    /// Added to the group.
+    Held,
+    /// No clean neighbour, and the window cannot grow.
+    Empty,
+    /// Fewer than n clean neighbours: its window grows, [`reconstruct_pixel`]'s work.
+    Grows,
+}
+
+/// Up to [`GROUP`] noisy pixels whose whole 3×3 windows are inside the image and need no
+/// growth, filtered together: [`reconstruct_pixel`]'s steps, with the eight neighbours of
+/// every pixel in fixed slots and the pixels in the lanes of each slot, so that every step
+/// is a loop across the pixels, which vectorises, and no step mixes lanes. A noisy
+/// neighbour's slot is left out of the largest exponent and adds −0.0, the identity of IEEE
+/// addition, to the sums: each sum is the one over the clean neighbours alone, in the same
+/// order.
+struct Ring {
+    spatial: [f64; 8],
+    values: [[f64; GROUP]; 8],
+    clean: [[bool; GROUP]; 8],
+    centre: [f64; GROUP],
+    x: [usize; GROUP],
+    n: usize,
+}
+
+impl Ring {
+    fn new(spatial: &Spatial, used: bool) -> Ring {
+        Ring {
+            spatial: if used { spatial.ring3() } else { [0.0; 8] },
+            values: [[0.0; GROUP]; 8],
+            clean: [[false; GROUP]; 8],
+            centre: [0.0; GROUP],
+            x: [0; GROUP],
+            n: 0,
+        }
+    }
+
+    /// Adds the noisy pixel (`x`, `y`) to the group if its 3×3 window (whole inside the
+    /// image) holds at least n clean pixels, or cannot grow and holds some.
+    #[inline(always)]
+    fn take(
+        &mut self,
+        a1: &[f32],
+        noisy: &[u8],
+        width: usize,
+        x: usize,
+        y: usize,
+        p: &Params,
+    ) -> Taken {
+        let rows = [
+            (y - 1) * width + x - 1,
+            y * width + x - 1,
+            (y + 1) * width + x - 1,
+        ];
+        let mut count = 0;
+        for (k, (dx, dy)) in RING3.into_iter().enumerate() {
+            let clean = noisy[rows[dy] + dx] == 0;
+            self.clean[k][self.n] = clean;
+            count += usize::from(clean);
+        }
+        if count < p.min_clean && p.max_window > 3 {
+            return Taken::Grows;
+        }
+        if count == 0 {
+            return Taken::Empty;
+        }
+        for (k, (dx, dy)) in RING3.into_iter().enumerate() {
+            self.values[k][self.n] = f64::from(a1[rows[dy] + dx]);
+        }
+        self.centre[self.n] = f64::from(a1[y * width + x]);
+        self.x[self.n] = x;
+        self.n += 1;
+        Taken::Held
+    }
+
+    /// Filters the pixels held into `orow` and empties the group. Lanes past `n` hold what
+    /// an earlier group left there; their results are not used.
+    #[inline(always)]
+    fn flush(&mut self, p: &Params, s: &mut Scratch, orow: &mut [f32]) {
+        if self.n == 0 {
+            return;
+        }
+        let (values, clean) = (&self.values, &self.clean);
+        // log weights, then the largest of each pixel's (any order finds the same value:
+        // no NaN here, and every log weight is below 0)
+        let mut w = [[0.0; GROUP]; 8];
+        let mut max = [f64::NEG_INFINITY; GROUP];
+        for k in 0..8 {
+            for j in 0..GROUP {
+                let lw = self.spatial[k] - photometric(values[k][j], self.centre[j], p.sigma_i);
+                w[k][j] = if clean[k][j] { lw } else { f64::NEG_INFINITY };
+                max[j] = if max[j] >= w[k][j] { max[j] } else { w[k][j] };
+            }
+        }
+        // normalize_log_weights
+        let mut sum = [0.0; GROUP];
+        for k in 0..8 {
+            for j in 0..GROUP {
+                let e = exp_nonpositive(w[k][j] - max[j]);
+                w[k][j] = if clean[k][j] { e } else { -0.0 };
+                sum[j] += w[k][j];
+            }
+        }
+        for row in &mut w {
+            for j in 0..GROUP {
+                row[j] /= sum[j];
+            }
+        }
+        if p.kappa == 1.0 {
+            // power_mean's arithmetic branch
+            let mut mean = [-0.0; GROUP];
+            for k in 0..8 {
+                for j in 0..GROUP {
+                    let t = w[k][j] * at_least(values[k][j], 0.0);
+                    mean[j] += if clean[k][j] { t } else { -0.0 };
+                }
+            }
+            for j in 0..self.n {
+                orow[self.x[j]] = mean[j] as f32;
+            }
+        } else {
+            for j in 0..self.n {
+                s.values.clear();
+                s.weights.clear();
+                for k in (0..8).filter(|&k| clean[k][j]) {
+                    s.values.push(values[k][j]);
+                    s.weights.push(w[k][j]);
+                }
+                orow[self.x[j]] = power_mean(&s.values, &s.weights, p.kappa) as f32;
+            }
+        }
+        self.n = 0;
+    }
 }
 
 /// The spatial half of every log weight, `−d·ln β`, for each offset of the largest window:
 /// the same operations `super::aggregate::log_weight` (a test twin) does on the distance,
 /// done once.
-struct Spatial {
+pub(crate) struct Spatial {
     side: usize,
     terms: Vec<f64>,
 }
@@ -103,6 +306,11 @@ impl Spatial {
     fn at(&self, xx: usize, x: usize, yy: usize, y: usize) -> f64 {
         let r = self.side / 2;
         self.terms[(yy + r - y) * self.side + (xx + r - x)]
+    }
+
+    /// The terms of the eight neighbours at distance 1 or √2, in [`RING3`]'s order.
+    fn ring3(&self) -> [f64; 8] {
+        RING3.map(|(dx, dy)| self.at(dx + 1, 2, dy + 1, 2))
     }
 }
 
@@ -147,6 +355,142 @@ fn reconstruct_pixel(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::paper::interior::tests::plane;
+
+    /// [`reconstruct`] as it reads: every noisy pixel through [`reconstruct_pixel`].
+    fn reconstruct_slow(
+        a1: &[f32],
+        noisy: &[u8],
+        width: usize,
+        height: usize,
+        p: &Params,
+    ) -> Vec<f32> {
+        let spatial = Spatial::new(p);
+        let mut s = Scratch::default();
+        let mut out = a1.to_vec();
+        for y in 0..height {
+            for x in 0..width {
+                if noisy[y * width + x] != 0 {
+                    out[y * width + x] =
+                        reconstruct_pixel(a1, noisy, width, height, x, y, p, &spatial, &mut s);
+                }
+            }
+        }
+        out
+    }
+
+    /// A mask with about one pixel in `every` noisy (all of them for 1).
+    fn mask(n: usize, every: u64, seed: u64) -> Vec<u8> {
+        let mut s = seed ^ 0x9e37_79b9_7f4a_7c15;
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                u8::from((s >> 33) % every == 0)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_isa_gives_the_per_pixel_bits() {
+        let variants = [
+            Params::PAPER,
+            Params {
+                kappa: 0.0,
+                ..Params::PAPER
+            },
+            Params {
+                kappa: 2.0,
+                ..Params::PAPER
+            },
+            Params {
+                kappa: -1.5,
+                ..Params::PAPER
+            },
+            Params {
+                min_clean: 8,
+                ..Params::PAPER
+            },
+            Params {
+                min_clean: 1,
+                max_window: 3,
+                ..Params::PAPER
+            },
+            Params {
+                sigma_i: 0.3,
+                beta: 1.05,
+                ..Params::PAPER
+            },
+            Params {
+                window: 5,
+                ..Params::PAPER
+            },
+        ];
+        let mut through_ring = 0;
+        for (width, height) in [(37, 23), (3, 3), (2, 9), (64, 5)] {
+            for seed in 1..4 {
+                let a = plane(width, height, seed, seed == 1);
+                for every in [1, 3, 12] {
+                    let noisy = mask(a.len(), every, seed);
+                    for p in &variants {
+                        let want = reconstruct_slow(&a, &noisy, width, height, p);
+                        for isa in Isa::all() {
+                            let mut got = vec![f32::NAN; a.len()];
+                            reconstruct_on(isa, &a, &noisy, width, height, p, &mut got);
+                            let (g, w): (Vec<u32>, Vec<u32>) = (
+                                got.iter().map(|v| v.to_bits()).collect(),
+                                want.iter().map(|v| v.to_bits()).collect(),
+                            );
+                            assert_eq!(
+                                g, w,
+                                "{isa:?} {width}x{height} seed {seed} 1/{every} {p:?}"
+                            );
+                        }
+                        let spatial = Spatial::new(p);
+                        let mut ring = Ring::new(&spatial, true);
+                        through_ring += (1..height.saturating_sub(1))
+                            .flat_map(|y| (1..width.saturating_sub(1)).map(move |x| (x, y)))
+                            .filter(|&(x, y)| noisy[y * width + x] != 0 && p.window == 3)
+                            .filter(|&(x, y)| {
+                                ring.n = 0;
+                                matches!(ring.take(&a, &noisy, width, x, y, p), Taken::Held)
+                            })
+                            .count();
+                    }
+                }
+            }
+        }
+        assert!(
+            through_ring > 1000,
+            "the vectorised path ran for {through_ring} pixels"
+        );
+    }
+
+    #[test]
+    fn noisy_neighbours_add_nothing_not_even_a_zeros_sign() {
+        // clean neighbours of -0.0 among noisy ones: every sum over the ring holds -0.0
+        // lanes; the result's bits are those of the clean pixels' own sums
+        let mut a1 = [-0.0f32; 9];
+        let mut noisy = [0u8; 9];
+        for k in [0, 2, 4, 6, 8] {
+            a1[k] = 5.0;
+            noisy[k] = 1;
+        }
+        for kappa in [1.0, 2.0, 0.0] {
+            let p = Params {
+                kappa,
+                min_clean: 1,
+                ..Params::PAPER
+            };
+            let want = reconstruct_slow(&a1, &noisy, 3, 3, &p);
+            for isa in Isa::all() {
+                let mut got = [f32::NAN; 9];
+                reconstruct_on(isa, &a1, &noisy, 3, 3, &p, &mut got);
+                assert_eq!(got[4].to_bits(), want[4].to_bits(), "{isa:?} kappa {kappa}");
+            }
+        }
+    }
 
     fn params(window: usize, min_clean: usize, max_window: usize) -> Params {
         Params {

@@ -7,6 +7,7 @@
 //! so the result does not depend on the number of threads.
 
 pub(crate) mod aggregate;
+pub(crate) mod exp;
 pub(crate) mod filter;
 pub(crate) mod firefly;
 pub(crate) mod interior;

@@ -259,3 +259,19 @@ built_for_each_isa! {
     fn noise_interior_on = crate::paper::noise::interior;
     (a1: &[f32], width: usize, height: usize, y: usize, m: usize, t: f64, mrow: &mut [u8]) -> bool
 }
+
+built_for_each_isa! {
+    /// [`crate::paper::filter::row`] built for `isa`.
+    fn reconstruct_row_on = crate::paper::filter::row;
+    (
+        a1: &[f32],
+        noisy: &[u8],
+        width: usize,
+        height: usize,
+        y: usize,
+        p: &crate::params::Params,
+        spatial: &crate::paper::filter::Spatial,
+        s: &mut crate::paper::filter::Scratch,
+        orow: &mut [f32],
+    ) -> ()
+}

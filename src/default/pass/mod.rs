@@ -14,7 +14,8 @@ use crate::error::Result;
 use crate::params::Params;
 use dispatch::filter_row_on;
 pub(crate) use dispatch::{
-    albedo_band_on, firefly_interior_on, noise_interior_on, nonlocal_band_on, wide_row_on,
+    albedo_band_on, firefly_interior_on, noise_interior_on, nonlocal_band_on, reconstruct_row_on,
+    wide_row_on,
 };
 pub(crate) use exp::exp_neg;
 pub(crate) use kernel::Regression;
