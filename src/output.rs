@@ -106,9 +106,9 @@ impl Denoised {
 
 /// Sets `acc` to 255 wherever `channel` is non-zero: the per-pixel union of per-channel masks.
 pub(crate) fn merge_mask(acc: &mut [u8], channel: &[u8]) {
+    // branch-free (`acc` holds 0 or 255), so that the loop vectorises: a frame's masks are
+    // merged on one thread
     for (a, &c) in acc.iter_mut().zip(channel) {
-        if c != 0 {
-            *a = 255;
-        }
+        *a |= u8::from(c != 0).wrapping_neg();
     }
 }

@@ -27,14 +27,21 @@ pub(crate) fn run(input: &Image, params: &Params) -> Result<Denoised> {
     let mut noisy_mask = vec![0u8; n];
     let mut firefly_mask = vec![0u8; n];
     let mut counts = Counts::default();
-    let mut clean = vec![0f32; n];
+    let mut clean = Vec::new();
     let mut a1 = vec![0f32; n];
     let mut channel_mask = vec![0u8; n];
     let mut color = Vec::with_capacity(input.color.len());
     for plane in &input.color {
-        counts += sanitize::sanitize(plane, w, h, params.window, &mut clean);
+        // a plane with nothing to clean is read as it is, not copied
+        let plane = if sanitize::is_clean(plane) {
+            plane
+        } else {
+            clean.resize(n, 0f32);
+            counts += sanitize::sanitize(plane, w, h, params.window, &mut clean);
+            &clean
+        };
         firefly::replace_fireflies(
-            &clean,
+            plane,
             w,
             h,
             params.window,
