@@ -9,10 +9,12 @@
 //! in two so that `k·ln2_hi` is exact; `exp(r)` by the rational approximation
 //! `1 + 2r / (2 − c)`, `c = r − r²·P(r²)`, which fdlibm states is within 1 ulp; the result
 //! scaled by `2^k`. Two changes make it branch-free: `k` is rounded to nearest by adding
-//! 1.5·2^52 instead of by a conversion to an integer, and `2^k` is applied as
-//! `2^(k + 540)` then `2^−540`, so that results below the smallest normal number (x below
-//! about −708) round once into the subnormals and x below −745.2 gives 0, as the library
-//! functions do, with no test for the range.
+//! 1.5·2^52 instead of by a conversion to an integer, and x below [`FLOOR`] gives 0 by a
+//! select. There the library's result is subnormal (below 2.2e-308) or 0: as a weight next
+//! to the largest one, which is 1, it cannot reach an f32 output (at most 2.2e-308 times
+//! the largest f32, 3.4e38, is far below the smallest f32), and subnormal arithmetic costs
+//! about a hundred cycles a value on x86, which a frame with extreme contrasts would meet
+//! at every pixel.
 
 /// 1/ln 2 (fdlibm's `invln2`, 0x3ff71547_652b82fe).
 const INV_LN2: f64 = std::f64::consts::LOG2_E;
@@ -30,19 +32,17 @@ const P5: f64 = f64::from_bits(0x3e66_3769_72be_a4d0);
 /// sum's low mantissa bits then hold.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 
-/// Below this every result is 0 (`exp(−745.2)` is half the smallest subnormal).
-const FLOOR: f64 = -746.0;
-
-/// `2^−540`, the second half of the scaling.
-const TWO_M540: f64 = f64::from_bits(0x1e30_0000_0000_0000);
+/// Below this every result is 0 (`exp(−708)` ≈ 3.3e-308 is still a normal number).
+const FLOOR: f64 = -708.0;
 
 /// `exp(x)` for `x ≤ 0` (and `exp(0)` is exactly 1), within about 1 ulp of the exact value;
-/// positive `x` are not meant (the weights' exponents are never above 0). NaN gives
-/// [`FLOOR`]'s 0.
+/// 0 below [`FLOOR`] and for NaN; positive `x` are not meant (the weights' exponents are
+/// never above 0).
 #[inline(always)]
 pub(crate) fn exp_nonpositive(x: f64) -> f64 {
-    // (NaN compares false: FLOOR too)
-    let x = if x > FLOOR { x } else { FLOOR };
+    // NaN compares false both times
+    let kept = x >= FLOOR;
+    let x = if kept { x } else { FLOOR };
     let t = x * INV_LN2 + ROUND;
     let kd = t - ROUND;
     // t's low bits hold kd as an integer: no float-to-int conversion (which would not
@@ -54,9 +54,13 @@ pub(crate) fn exp_nonpositive(x: f64) -> f64 {
     let r2 = r * r;
     let c = r - r2 * (P1 + r2 * (P2 + r2 * (P3 + r2 * (P4 + r2 * P5))));
     let y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
-    // 2^(k + 540): k ≥ −1077 here, so the exponent field stays in the normal range
-    let scale = f64::from_bits(((k + 540 + 1023) as u64) << 52);
-    y * scale * TWO_M540
+    // 2^k: k ≥ −1021 here, a normal number, and so is y·2^k
+    let scale = f64::from_bits(((k + 1023) as u64) << 52);
+    if kept {
+        y * scale
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]
@@ -75,18 +79,17 @@ mod tests {
         // 21 low bits zero: k·ln2_hi is exact for any |k| below 2^21
         assert_eq!(LN2_HI.to_bits() & 0x1f_ffff, 0);
         assert!((P1 - 1.0 / 6.0).abs() < 1e-15 && (P2 + 1.0 / 360.0).abs() < 1e-12);
-        assert_eq!(TWO_M540, 2f64.powi(-540));
         assert_eq!(ROUND, 1.5 * 2f64.powi(52));
     }
 
     #[test]
     fn within_one_ulp_of_the_library_exp() {
-        // dense near 0, where the weights are; then across the whole range
+        // dense near 0, where the weights are; then down to FLOOR
         let mut worst = 0;
         let mut count_off = 0;
         let mut x = 0.0f64;
         let mut n = 0u64;
-        while x > -745.0 {
+        while x >= FLOOR {
             let (got, want) = (exp_nonpositive(x), x.exp());
             let d = ulps(got, want);
             worst = worst.max(d);
@@ -105,18 +108,28 @@ mod tests {
         assert_eq!(exp_nonpositive(0.0).to_bits(), 1f64.to_bits());
         assert_eq!(exp_nonpositive(-0.0).to_bits(), 1f64.to_bits());
         assert_eq!(exp_nonpositive(-1.0), (-1f64).exp());
-        // the subnormal range rounds once, like the library's
-        for x in [-708.5, -710.0, -720.25, -740.0, -744.4, -745.1] {
+        // normal results down to FLOOR, within 1 ulp of the library's
+        for x in [-700.0, -707.5, FLOOR] {
             let (got, want) = (exp_nonpositive(x), x.exp());
-            assert!(got > 0.0 && !got.is_normal(), "{x}: {got:e}");
-            assert!(ulps(got, want) <= 1, "{x}: {got:e} vs {want:e}");
+            assert!(
+                got.is_normal() && ulps(got, want) <= 1,
+                "{x}: {got:e} vs {want:e}"
+            );
         }
-        for x in [-745.2, -746.0, -1e5, -1e300, f64::MIN, f64::NEG_INFINITY] {
+        // below it, where the library's are subnormal or 0, and for NaN: 0
+        for x in [
+            -708.0001,
+            -708.5,
+            -745.1,
+            -746.0,
+            -1e300,
+            f64::MIN,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ] {
             assert_eq!(exp_nonpositive(x).to_bits(), 0, "{x}");
         }
-        // the smallest normal result and the largest subnormal one
-        let x = f64::MIN_POSITIVE.ln();
-        assert!(ulps(exp_nonpositive(x), x.exp()) <= 1);
+        assert!(!(-708.5f64).exp().is_normal());
     }
 
     #[test]
