@@ -40,7 +40,7 @@ const FLOOR: f64 = -708.0;
 /// never above 0).
 #[inline(always)]
 pub(crate) fn exp_nonpositive(x: f64) -> f64 {
-    // NaN compares false both times
+    // (NaN compares false: 0 too)
     let kept = x >= FLOOR;
     let x = if kept { x } else { FLOOR };
     let t = x * INV_LN2 + ROUND;
