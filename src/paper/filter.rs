@@ -104,7 +104,7 @@ pub(crate) fn row(
     // every pixel keeps its A1 value but the noisy ones
     orow.copy_from_slice(&a1[y * width..][..width]);
     let interior_row = p.window == 3 && y > 0 && y + 1 < height;
-    let mut ring = Ring::new(spatial, interior_row);
+    let mut ring = Ring::new(spatial);
     for (x, _) in noisy[y * width..][..width]
         .iter()
         .enumerate()
@@ -170,9 +170,9 @@ struct Ring {
 }
 
 impl Ring {
-    fn new(spatial: &Spatial, used: bool) -> Ring {
+    fn new(spatial: &Spatial) -> Ring {
         Ring {
-            spatial: if used { spatial.ring3() } else { [0.0; 8] },
+            spatial: spatial.ring3,
             values: [[0.0; GROUP]; 8],
             clean: [[false; GROUP]; 8],
             centre: [0.0; GROUP],
@@ -285,6 +285,8 @@ impl Ring {
 pub(crate) struct Spatial {
     side: usize,
     terms: Vec<f64>,
+    /// The terms of the eight neighbours at distance 1 or √2, in [`RING3`]'s order.
+    ring3: [f64; 8],
 }
 
 impl Spatial {
@@ -298,7 +300,14 @@ impl Spatial {
                 -distance * ln_beta
             })
             .collect();
-        Spatial { side, terms }
+        let mut spatial = Spatial {
+            side,
+            terms,
+            ring3: [0.0; 8],
+        };
+        // the window is at least 3×3 (`Params::validate`)
+        spatial.ring3 = RING3.map(|(dx, dy)| spatial.at(dx + 1, 2, dy + 1, 2));
+        spatial
     }
 
     /// `−d·ln β` at offset (`xx − x`, `yy − y`), both within the largest window.
@@ -306,11 +315,6 @@ impl Spatial {
     fn at(&self, xx: usize, x: usize, yy: usize, y: usize) -> f64 {
         let r = self.side / 2;
         self.terms[(yy + r - y) * self.side + (xx + r - x)]
-    }
-
-    /// The terms of the eight neighbours at distance 1 or √2, in [`RING3`]'s order.
-    fn ring3(&self) -> [f64; 8] {
-        RING3.map(|(dx, dy)| self.at(dx + 1, 2, dy + 1, 2))
     }
 }
 
@@ -448,7 +452,7 @@ mod tests {
                             );
                         }
                         let spatial = Spatial::new(p);
-                        let mut ring = Ring::new(&spatial, true);
+                        let mut ring = Ring::new(&spatial);
                         through_ring += (1..height.saturating_sub(1))
                             .flat_map(|y| (1..width.saturating_sub(1)).map(move |x| (x, y)))
                             .filter(|&(x, y)| noisy[y * width + x] != 0 && p.window == 3)
