@@ -20,6 +20,11 @@ static STOPPED: AtomicBool = AtomicBool::new(false);
 /// interrupt that holds that lock sees every file that is complete.
 static COMMITTED: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
+/// The write buffer. Encoders write a block's header and its bytes separately; with std's
+/// 8 KiB buffer every block larger than that took two system calls (an uncompressed
+/// 1920×1080 EXR, 2160 of them: its write took about twice as long as with this buffer).
+const WRITE_BUFFER: usize = 1 << 20;
+
 /// The temporary name used while writing `path`: hidden, in the same folder, unique per
 /// process and call, ending in `.awam-tmp`.
 fn temp_path(path: &Path) -> PathBuf {
@@ -74,7 +79,7 @@ pub fn write_with_fixup(
         file
     };
     let result = (|| {
-        let mut w = BufWriter::new(file);
+        let mut w = BufWriter::with_capacity(WRITE_BUFFER, file);
         fill(&mut w)?;
         w.flush()?;
         let mut file = w.into_inner().map_err(|e| e.into_error())?;
