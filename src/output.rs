@@ -37,7 +37,7 @@ impl Summary {
         firefly_mask: &[u8],
         counts: Counts,
     ) -> Summary {
-        let count = |m: &[u8]| m.iter().filter(|&&b| b != 0).count();
+        let count = count_set;
         Summary {
             width,
             height,
@@ -104,11 +104,47 @@ impl Denoised {
     }
 }
 
+/// How many bytes of `mask` are not 0. Counted in bytes, 255 at a time: as a `usize` per
+/// byte the count took a cycle a byte (two bytes to a vector on the baseline x86 build).
+pub(crate) fn count_set(mask: &[u8]) -> usize {
+    mask.chunks(255)
+        .map(|c| usize::from(c.iter().fold(0u8, |n, &b| n + u8::from(b != 0))))
+        .sum()
+}
+
 /// Sets `acc` to 255 wherever `channel` is non-zero: the per-pixel union of per-channel masks.
 pub(crate) fn merge_mask(acc: &mut [u8], channel: &[u8]) {
     // branch-free (`acc` holds 0 or 255), so that the loop vectorises: a frame's masks are
     // merged on one thread
     for (a, &c) in acc.iter_mut().zip(channel) {
         *a |= u8::from(c != 0).wrapping_neg();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn count_set_counts_every_non_zero_byte() {
+        // every byte value, in runs that cross the 255-byte chunks at every phase
+        for len in [0, 1, 254, 255, 256, 510, 511, 4099] {
+            for seed in 0..4u32 {
+                let mask: Vec<u8> = (0..len as u32)
+                    .map(|i| {
+                        let h = (i ^ seed.wrapping_mul(0x9e37_79b9)).wrapping_mul(0x85eb_ca6b);
+                        if (h >> 7) % 3 == 0 {
+                            0
+                        } else {
+                            (h >> 20) as u8
+                        }
+                    })
+                    .collect();
+                let slow = mask.iter().filter(|&&b| b != 0).count();
+                assert_eq!(count_set(&mask), slow, "len {len} seed {seed}");
+            }
+        }
+        assert_eq!(count_set(&[255; 1000]), 1000);
+        assert_eq!(count_set(&[1; 255]), 255);
     }
 }

@@ -29,10 +29,17 @@ impl std::ops::AddAssign for Counts {
 /// Whether every sample is finite and non-negative (so that [`sanitize`] has nothing to do),
 /// checked in parallel.
 pub fn is_clean(plane: &[f32]) -> bool {
-    plane.par_chunks(1 << 14).all(|c| {
-        c.iter()
-            .fold(true, |ok, v| ok & (v.is_finite() & (*v >= 0.0)))
-    })
+    plane
+        .par_chunks(1 << 14)
+        .all(|c| c.iter().fold(0u32, |bad, v| bad | u32::from(!clean(*v))) == 0)
+}
+
+/// Whether `v` is finite and not below 0 (−0.0 included), in integer compares on its bits,
+/// which vectorise where the float tests folded into a `bool` did not.
+#[inline(always)]
+fn clean(v: f32) -> bool {
+    let bits = v.to_bits();
+    (bits < f32::INFINITY.to_bits()) | (bits == (-0.0f32).to_bits())
 }
 
 /// What [`sanitize`] would change in `src`, counted without cleaning it: its non-finite
@@ -109,6 +116,41 @@ pub fn sanitize(src: &[f32], width: usize, height: usize, m: usize, out: &mut [f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn is_clean_is_finite_and_not_below_zero() {
+        let specials = [
+            0.0,
+            -0.0,
+            f32::MIN_POSITIVE,
+            1e-45,
+            -1e-45,
+            1.0,
+            -1.0,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+            f32::from_bits(0x7f80_0001),
+            f32::from_bits(0xff80_0001),
+            f32::from_bits(0x8000_0001),
+        ];
+        for v in specials {
+            let want = v.is_finite() && v >= 0.0;
+            assert_eq!(clean(v), want, "{v:?} ({:#x})", v.to_bits());
+            // alone in a plane larger than a parallel chunk, at either end
+            let mut plane = vec![1.0f32; (1 << 14) + 5];
+            let n = plane.len();
+            plane[n - 1] = v;
+            assert_eq!(is_clean(&plane), want, "{v:?} last");
+            plane[n - 1] = 1.0;
+            plane[0] = v;
+            assert_eq!(is_clean(&plane), want, "{v:?} first");
+        }
+        assert!(is_clean(&[]));
+    }
 
     #[test]
     fn count_is_what_the_cleaning_changes() {

@@ -9,6 +9,7 @@
 use super::interior::{borders, has_negative_zero, Windows};
 use crate::cpu::Isa;
 use crate::default::pass::firefly_interior_on;
+use crate::output::count_set;
 use crate::stats::{gather, mean_std, median};
 use rayon::prelude::*;
 
@@ -60,7 +61,7 @@ fn replace_fireflies_on(
             } else {
                 (0..width).for_each(&mut pixel);
             }
-            mrow.iter().filter(|&&b| b != 0).count()
+            count_set(mrow)
         })
         .sum()
 }

@@ -7,6 +7,7 @@
 use super::interior::{borders, Windows};
 use crate::cpu::Isa;
 use crate::default::pass::noise_interior_on;
+use crate::output::count_set;
 use crate::stats::{gather, mean_std};
 use rayon::prelude::*;
 
@@ -47,7 +48,7 @@ fn noise_mask_on(
             } else {
                 (0..width).for_each(&mut pixel);
             }
-            mrow.iter().filter(|&&b| b != 0).count()
+            count_set(mrow)
         })
         .sum()
 }
