@@ -105,7 +105,7 @@ impl Denoised {
 }
 
 /// How many bytes of `mask` are not 0. Counted in bytes, 255 at a time: as a `usize` per
-/// byte the count took a cycle a byte (two bytes to a vector on the baseline x86 build).
+/// byte the count took about a cycle a byte (two bytes to a vector on the baseline x86 build).
 pub(crate) fn count_set(mask: &[u8]) -> usize {
     mask.chunks(255)
         .map(|c| usize::from(c.iter().fold(0u8, |n, &b| n + u8::from(b != 0))))

@@ -20,9 +20,10 @@ static STOPPED: AtomicBool = AtomicBool::new(false);
 /// interrupt that holds that lock sees every file that is complete.
 static COMMITTED: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
-/// The write buffer. Encoders write a block's header and its bytes separately; with std's
-/// 8 KiB buffer every block larger than that took two system calls (an uncompressed
-/// 1920×1080 EXR, 2160 of them: its write took about twice as long as with this buffer).
+/// The write buffer. The EXR encoder writes a block's line number and size, then its
+/// bytes; with std's 8 KiB buffer every block larger than that took two system calls (an
+/// uncompressed 1920×1080 float RGB EXR, 2160 of them: its write, flush to disk included,
+/// took about twice as long as with this buffer).
 const WRITE_BUFFER: usize = 1 << 20;
 
 /// The temporary name used while writing `path`: hidden, in the same folder, unique per

@@ -171,9 +171,9 @@ struct RawAttribute {
 /// Largest attribute value read (a preview image is the largest real one).
 const MAX_ATTRIBUTE: u64 = 256 << 20;
 
-/// The read buffer for decoding. The exr crate reads a block's offset, size and bytes
-/// separately; with std's 8 KiB buffer, a line of an uncompressed 1920-wide float RGB
-/// frame (22.5 KiB) took two system calls, 2160 a frame.
+/// The read buffer for decoding. The exr crate reads a block's line number, its size and
+/// its bytes separately; with std's 8 KiB buffer, a line of an uncompressed 1920-wide float
+/// RGB frame (22.5 KiB) took two system calls, 2160 a frame.
 const IO_BUFFER: usize = 1 << 20;
 
 fn truncated() -> Error {
