@@ -37,12 +37,11 @@ impl Summary {
         firefly_mask: &[u8],
         counts: Counts,
     ) -> Summary {
-        let count = count_set;
         Summary {
             width,
             height,
-            noisy_pixels: count(noisy_mask),
-            firefly_pixels: count(firefly_mask),
+            noisy_pixels: count_set(noisy_mask),
+            firefly_pixels: count_set(firefly_mask),
             non_finite: counts.non_finite,
             negative: counts.negative,
             albedo_clamped: 0,
@@ -127,7 +126,7 @@ mod tests {
 
     #[test]
     fn count_set_counts_every_non_zero_byte() {
-        // every byte value, in runs that cross the 255-byte chunks at every phase
+        // mixed byte values and zeros, in lengths on and across the 255-byte chunks' edges
         for len in [0, 1, 254, 255, 256, 510, 511, 4099] {
             for seed in 0..4u32 {
                 let mask: Vec<u8> = (0..len as u32)
@@ -146,5 +145,7 @@ mod tests {
         }
         assert_eq!(count_set(&[255; 1000]), 1000);
         assert_eq!(count_set(&[1; 255]), 255);
+        // every byte value once: all but the 0
+        assert_eq!(count_set(&(0..=255u8).collect::<Vec<_>>()), 255);
     }
 }

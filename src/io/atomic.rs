@@ -20,12 +20,6 @@ static STOPPED: AtomicBool = AtomicBool::new(false);
 /// interrupt that holds that lock sees every file that is complete.
 static COMMITTED: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
-/// The write buffer. The EXR encoder writes a block's line number and size, then its
-/// bytes; with std's 8 KiB buffer every block larger than that took two system calls (an
-/// uncompressed 1920×1080 float RGB EXR, 2160 of them: its write, flush to disk included,
-/// took about twice as long as with this buffer).
-const WRITE_BUFFER: usize = 1 << 20;
-
 /// The temporary name used while writing `path`: hidden, in the same folder, unique per
 /// process and call, ending in `.awam-tmp`.
 fn temp_path(path: &Path) -> PathBuf {
@@ -80,7 +74,7 @@ pub fn write_with_fixup(
         file
     };
     let result = (|| {
-        let mut w = BufWriter::with_capacity(WRITE_BUFFER, file);
+        let mut w = BufWriter::with_capacity(super::BUFFER, file);
         fill(&mut w)?;
         w.flush()?;
         let mut file = w.into_inner().map_err(|e| e.into_error())?;

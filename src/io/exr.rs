@@ -171,11 +171,6 @@ struct RawAttribute {
 /// Largest attribute value read (a preview image is the largest real one).
 const MAX_ATTRIBUTE: u64 = 256 << 20;
 
-/// The read buffer for decoding. The exr crate reads a block's line number, its size and
-/// its bytes separately; with std's 8 KiB buffer, a line of an uncompressed 1920-wide float
-/// RGB frame (22.5 KiB) took two system calls, 2160 a frame.
-const IO_BUFFER: usize = 1 << 20;
-
 fn truncated() -> Error {
     Error::Decode("the file is truncated (it ends inside its header)".into())
 }
@@ -525,7 +520,7 @@ pub(crate) fn read_all(path: &Path, limits: &Limits) -> Result<FlatImage> {
 
 fn decode(path: &Path) -> Result<FlatImage> {
     let file = File::open(path).map_err(|e| exr_err(e.into()))?;
-    super::blocks::decode(BufReader::with_capacity(IO_BUFFER, file)).map_err(exr_err)
+    super::blocks::decode(BufReader::with_capacity(super::BUFFER, file)).map_err(exr_err)
 }
 
 /// Reads an EXR file (see [`read_with`]), with a pixel limit only.

@@ -39,6 +39,13 @@ use std::fs::File;
 use std::io::Read;
 use std::path::Path;
 
+/// The buffer every file is read (EXR) and written through. The exr crate reads and writes
+/// a block's line number and size, then its bytes, as separate calls; with std's 8 KiB
+/// buffers every block larger than that took two system calls each way (an uncompressed
+/// 1920×1080 float RGB EXR, 22.5 KiB a line: 4320 calls, and its write, flush to disk
+/// included, about twice as long as with this buffer).
+pub(crate) const BUFFER: usize = 1 << 20;
+
 /// A supported file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
