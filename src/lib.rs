@@ -83,6 +83,19 @@ pub fn denoise_guided(input: &Image, guides: &Guides, params: &Params) -> Result
     }
 }
 
+/// [`denoise_guided`] of an `input` it may let go: the default preset frees its colour
+/// planes as soon as it has made its working planes from them, a frame less at its peak
+/// (the paper preset reads the input to its last stage, and borrows it as before). For
+/// the command line, which does not need the input after filtering it.
+pub(crate) fn denoise_owned(input: Image, guides: &Guides, params: &Params) -> Result<Denoised> {
+    params.validate()?;
+    guides.check(input.width, input.height)?;
+    match params.preset {
+        Preset::Paper => paper::run(&input, params),
+        Preset::Default => default::run_owned(input, guides, params),
+    }
+}
+
 /// [`denoise_guided`] a band of `rows` rows at a time: the same output, bit for bit, for
 /// any `rows` (at least 1), in working memory that follows `rows` plus twice
 /// [`band_halo`] rather than the frame's height. Each band is filtered with the

@@ -237,11 +237,13 @@ fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
 /// Memory a frame takes besides its decoded file, in float planes per beauty channel
 /// (colour and alpha), by method: the filters' working planes and the output. Chosen from
 /// the peak RSS of whole runs (README, Guarantees): on a 4096x4096 float RGB frame the
-/// default preset peaks at 1.38 GB against an estimate of 1.71 GB, the paper preset and
-/// the bilateral filter at 0.58 and 1.01 GB against 1.51 GB.
+/// default preset peaks at 0.81 GB against an estimate of 1.51 GB (at its peak, with the
+/// input's planes freed, it holds per channel the values, the guide and the sharp result,
+/// bordered, and the noise level's, the texture's and its scratch's shares: about 3.6
+/// planes), the paper preset and the bilateral filter at 0.58 and 1.01 GB against 1.51 GB.
 fn working_planes(method: &Method) -> u64 {
     match method {
-        Method::Awam(p) if p.preset == crate::Preset::Default => 5,
+        Method::Awam(p) if p.preset == crate::Preset::Default => 4,
         _ => 4,
     }
 }
@@ -326,10 +328,10 @@ fn frame_need(
         .saturating_add(PROGRAM_BYTES)
         .saturating_add(pixels.saturating_mul(frame_wide));
     // a band's rows also come as a copy of the input's and go as the band's own result (a
-    // float plane per channel each), and the default preset's working planes are a plane
-    // per channel more than `working_planes` counts (measured: 7680x4320 RGB whole, 74
-    // bytes a pixel besides the input and the masks), which the whole frame's estimate
-    // covers with the write it counts beside them
+    // float plane per channel each), and one plane per channel more than `working_planes`
+    // covers the working planes' borders, the halo's share of them and the allocator's
+    // (measured: 7680x4320 RGB, 47 bytes a pixel at the whole frame's peak, everything
+    // included)
     let per_row = width
         .saturating_mul(per_pixel.saturating_add(12 * planes))
         .max(1);
@@ -536,7 +538,20 @@ fn run_job(
                 ));
                 crate::denoise_in_bands(image, guides, params, rows)?
             }
-            (Method::Awam(params), _) => crate::denoise_guided(image, guides, params)?,
+            (Method::Awam(params), _) => {
+                // the input goes to the filter, which frees its planes once it has read
+                // them: a frame less at the peak
+                let decoded = &mut loaded.decoded.image;
+                let shell = crate::Image {
+                    width: decoded.width,
+                    height: decoded.height,
+                    color: Vec::new(),
+                    alpha: None,
+                    transfer: decoded.transfer,
+                };
+                let image = std::mem::replace(decoded, shell);
+                crate::denoise_owned(image, guides, params)?
+            }
             (baseline, _) => {
                 let image = baseline.apply(image)?;
                 let report = crate::Summary {

@@ -7,7 +7,7 @@
 //! image too. The sharp estimate is the same pass with spatial weight β^(−3d), made in
 //! the same loop ([`super::pass::Outputs::sharp`]).
 
-use super::planes::{box_mean_into, Edges, Padded};
+use super::planes::{box_mean_in_place, Edges, Padded};
 use rayon::prelude::*;
 
 /// The squared difference of the two estimates is averaged over this radius (7×7, the
@@ -57,19 +57,12 @@ pub(crate) fn texture(
                 row.iter_mut().for_each(|o| *o /= nc);
             });
     }
+    // the mean over d2's own plane: a plane less beside the first pass's planes, where
+    // the frame's memory peaks
     let mut tmp = vec![0f32; width * height];
-    let mut mean = vec![0f32; width * height];
-    box_mean_into(
-        &d2,
-        width,
-        height,
-        DETAIL_RADIUS,
-        Edges::Cut,
-        &mut tmp,
-        mean.chunks_exact_mut(width).collect(),
-        |v| v,
-    );
-    drop((d2, tmp));
+    box_mean_in_place(&mut d2, width, height, DETAIL_RADIUS, Edges::Cut, &mut tmp);
+    drop(tmp);
+    let mut mean = d2;
     mean.par_iter_mut()
         .zip(inv_sigma.par_iter())
         .for_each(|(m, &inv)| {

@@ -112,6 +112,24 @@ fn blur(points: &[(usize, f32)], width: usize, height: usize) -> Vec<f32> {
     down(&rows, &busy, width, height)
 }
 
+/// What [`given_back`] gives back: per colour channel the points (an index and a value)
+/// whose Gaussian it adds. Kept as points, a few per firefly, and blurred into a plane one
+/// channel at a time by [`Given::plane`] when the output takes it: a frame's planes of it
+/// would be a whole frame more memory beside the second pass's planes.
+pub(crate) struct Given {
+    points: Vec<Vec<(usize, f32)>>,
+    width: usize,
+    height: usize,
+}
+
+impl Given {
+    /// What to give back to each pixel of colour channel `c` (linear working values,
+    /// unpadded).
+    pub(crate) fn plane(&self, c: usize) -> Vec<f32> {
+        blur(&self.points[c], self.width, self.height)
+    }
+}
+
 /// What to give back to each pixel, per colour channel (linear working values, unpadded),
 /// from what the firefly stage took from each firefly of each of `frames` (one entry per
 /// firefly, in the order of their indices: its index and, per channel, its value before
@@ -123,7 +141,7 @@ pub(crate) fn given_back(
     channels: usize,
     width: usize,
     height: usize,
-) -> Option<Vec<Vec<f32>>> {
+) -> Option<Given> {
     if frames
         .iter()
         .flatten()
@@ -180,12 +198,11 @@ pub(crate) fn given_back(
     if shared.iter().all(Vec::is_empty) {
         return None;
     }
-    Some(
-        shared
-            .iter()
-            .map(|points| blur(points, width, height))
-            .collect(),
-    )
+    Some(Given {
+        points: shared,
+        width,
+        height,
+    })
 }
 
 /// `v` (a linear working value of the output) with what [`given_back`] gives it, at most
@@ -198,6 +215,11 @@ pub(crate) fn add(v: f32, given: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every channel's plane of `given`.
+    fn planes(given: Given) -> Vec<Vec<f32>> {
+        (0..given.points.len()).map(|c| given.plane(c)).collect()
+    }
 
     /// The blur in f64, straight from its definition.
     fn slow_blur(plane: &[f32], w: usize, h: usize) -> Vec<f64> {
@@ -273,7 +295,7 @@ mod tests {
         // one firefly alone at (95, 30)
         taken.push((30 * w + 95, vec![1.0, 2.0, 0.0]));
         taken.sort_by_key(|t| t.0);
-        let given = given_back(&[taken.clone()], 3, w, h).unwrap();
+        let given = planes(given_back(&[taken.clone()], 3, w, h).unwrap());
         let sum = |c: usize, x0: usize, x1: usize| -> f32 {
             (0..h)
                 .flat_map(|y| (x0..x1).map(move |x| y * w + x))
@@ -290,13 +312,13 @@ mod tests {
         let pair: Vec<(usize, Vec<f32>)> = [30 * w + 80, 30 * w + 81]
             .map(|i| (i, vec![1.0, 1.0, 1.0]))
             .into();
-        let back: f32 = given_back(&[pair], 3, w, h).unwrap()[0].iter().sum();
+        let back: f32 = given_back(&[pair], 3, w, h).unwrap().plane(0).iter().sum();
         assert!(back > 0.05 && back < 0.5, "{back}");
         // frames are averaged: the same fireflies in two frames give what one gives, and
         // beside a frame without any, half
-        let one = given_back(&[taken.clone()], 3, w, h).unwrap();
-        let same = given_back(&[taken.clone(), taken.clone()], 3, w, h).unwrap();
-        let half = given_back(&[taken.clone(), Vec::new()], 3, w, h).unwrap();
+        let one = planes(given_back(&[taken.clone()], 3, w, h).unwrap());
+        let same = planes(given_back(&[taken.clone(), taken.clone()], 3, w, h).unwrap());
+        let half = planes(given_back(&[taken.clone(), Vec::new()], 3, w, h).unwrap());
         let total = |g: &[Vec<f32>]| -> f32 { g[1].iter().sum() };
         assert!((total(&same) - total(&one)).abs() < 1e-3 * total(&one));
         let (h1, o1) = (total(&half), total(&one));

@@ -91,6 +91,15 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
     finish(input, Held::Given(Box::new(frame)), p)
 }
 
+/// [`run`] of an `input` it may let go: its colour planes are freed as soon as the working
+/// planes are made from them, so that the stages after hold a frame less. The same output.
+pub(crate) fn run_owned(mut input: Image, guides: &Guides, p: &Params) -> Result<Denoised> {
+    let (space, entered) = enter(&input, p, None)?;
+    input.color = Vec::new();
+    let frame = prepare_working(space, entered, guides, p, false, None)?;
+    finish(&input, Held::Given(Box::new(frame)), p)
+}
+
 /// One frame taken through the default preset's stages up to its second pass: what the
 /// second pass reads of the frame it filters and, in temporal filtering (section 5), of the
 /// frames around it.
@@ -98,7 +107,8 @@ pub(crate) struct Prepared {
     space: Working,
     /// v^κ of the working values, padded.
     values: Vec<Padded>,
-    /// z of the working values, unpadded.
+    /// z of the working values, unpadded; none at κ = 1, where the passes take √ of the
+    /// values instead (the same bits).
     z: Vec<Vec<f32>>,
     inv_sigma: Vec<f32>,
     features: Features,
@@ -150,6 +160,17 @@ pub(crate) fn prepare(
     p: &Params,
     given: Option<&Globals>,
 ) -> Result<Prepared> {
+    let (space, entered) = enter(input, p, given)?;
+    prepare_working(space, entered, guides, p, false, given)
+}
+
+/// Stage 3.1 of `input`: its linear values ÷ the exposure (that of `given`, or its own),
+/// padded for the passes, and z = √ of them.
+fn enter(
+    input: &Image,
+    p: &Params,
+    given: Option<&Globals>,
+) -> Result<(Working, working::Entered)> {
     let nc = input.color.len();
     if !(1..=4).contains(&nc) {
         return Err(Error::Unsupported(format!(
@@ -157,9 +178,7 @@ pub(crate) fn prepare(
         )));
     }
     let pad = p.max_window / 2;
-    // 3.1: linear ÷ exposure, padded for the passes, and z = √ of it
-    let (space, entered) = Working::enter(input, pad, p.kappa, given.map(|g| g.scale));
-    prepare_working(space, entered, guides, p, false, given)
+    Ok(Working::enter(input, pad, p.kappa, given.map(|g| g.scale)))
 }
 
 /// The statistics the default preset takes over the whole image (docs/algorithm.md 3.7):
@@ -271,6 +290,12 @@ fn prepare_working(
     };
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
+    // the first guide is z's last reader that is not a centre: at κ = 1 the passes take
+    // a centre's z as √ of its value, the same bits, and the frame holds no z planes
+    let first_guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
+    if kappa == 1.0 {
+        z = Vec::new();
+    }
     // 3.5, pass 1: fixed window, guided by the 3×3 mean of z; its result, back in z, is
     // the guide of pass 2. It reads no feature planes: its guide is sharper where the
     // colour alone decides (up to 0.34 dB better, at 2–4 spp, on both fixtures with
@@ -286,9 +311,7 @@ fn prepare_working(
         width: w,
         height: h,
     };
-    let first_guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
     let first = FIRST_PASS_WINDOW.min(p.max_window);
-    let mut guide: Vec<Padded> = (0..nc).map(|_| Padded::zeros(w, h, pad)).collect();
     // without an albedo that carries information (4.4), the same pass's sharp result too
     // (3.5), towards which the guide moves where texture stands above the noise; with one,
     // the albedo guards the texture (a sharper guide lost up to 0.15 dB there). Normals
@@ -301,15 +324,18 @@ fn prepare_working(
     } else {
         Vec::new()
     };
-    let out = Outputs {
-        planes: guide.iter_mut().map(Padded::rows_mut).collect(),
-        sharp: (!sharp.is_empty()).then(|| sharp.iter_mut().map(Padded::rows_mut).collect()),
-        noisy: None,
-    };
-    pass::run(&first_input, &first_guide, (first, first), p, out, |u| {
-        space.to_z(u)
-    })?;
-    drop(first_guide);
+    let sharp_rows = (!sharp.is_empty()).then(|| sharp.iter_mut().map(Padded::rows_mut).collect());
+    // the pass's results, the second pass's guide, take the first guide's planes (both
+    // with a zero border)
+    let mut guide = first_guide;
+    pass::run_over_guide(
+        &first_input,
+        &mut guide,
+        (first, first),
+        p,
+        (sharp_rows, None),
+        |u| space.to_z(u),
+    )?;
     // the measure of texture the guide moves by, and pass 3 gives way by; an accumulation
     // takes its centre frame's (denoise_temporal)
     let texture = if sharp.is_empty() {
@@ -674,6 +700,14 @@ impl std::ops::Deref for Held<'_> {
 }
 
 impl Held<'_> {
+    /// The values' planes of a given frame, taken from it (none of a lent one).
+    fn take_values(&mut self) -> Option<Vec<Padded>> {
+        match self {
+            Held::Given(p) => Some(std::mem::take(&mut p.values)),
+            Held::Lent(_) => None,
+        }
+    }
+
     /// Lets the working planes of a given frame go (a lent one is kept).
     fn release(&mut self) {
         if let Held::Given(p) = self {
@@ -693,7 +727,7 @@ fn second_pass(
     mut centre: Held,
     converted: &[InCentreUnits],
     penalties: &[Vec<f32>],
-    given: Option<&Vec<Vec<f32>>>,
+    given: Option<&energy::Given>,
     p: &Params,
 ) -> Result<Denoised> {
     let (w, h) = (centre.width, centre.height);
@@ -709,9 +743,12 @@ fn second_pass(
             penalty: penalties.get(k).map(|m| &m[..]),
         })
         .collect();
+    // a frame given to the pass lends it its values' planes for its results
+    let mut values = centre.take_values();
     // 3.5, pass 2: the growing window, with the albedo regression (4.3) if there is an
     // albedo; its result back to the input's values
     let second_pass = PassInput {
+        // (empty when taken)
         values: &centre.values,
         z: &centre.z,
         inv_sigma: &centre.inv_sigma,
@@ -722,16 +759,7 @@ fn second_pass(
         width: w,
         height: h,
     };
-    let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; nc];
     let mut noisy_mask = vec![0u8; w * h];
-    let outputs = Outputs {
-        planes: out
-            .iter_mut()
-            .map(|o| o.chunks_exact_mut(w).collect())
-            .collect(),
-        sharp: None,
-        noisy: Some(&mut noisy_mask[..]),
-    };
     let windows = (p.window, p.max_window);
     let space = centre.space.clone();
     // 5: the guide, too, from every frame where it matches
@@ -748,15 +776,37 @@ fn second_pass(
     let wide = centre.features.wide(nc).is_some();
     // straight to the input's values when nothing follows the pass
     let direct = !wide && given.is_none() && !non_local;
-    if direct {
-        pass::run(&second_pass, guide, windows, p, outputs, |u| {
+    let finish = |u: f32| {
+        if direct {
             space.to_output(u)
-        })?;
-    } else {
-        pass::run(&second_pass, guide, windows, p, outputs, |u| {
+        } else {
             space.to_linear(u)
-        })?;
-    }
+        }
+    };
+    let noisy = Some(&mut noisy_mask[..]);
+    let mut out: Vec<Vec<f32>> = match &mut values {
+        // a frame given to the pass takes its results in its values' planes
+        Some(values) => {
+            pass::run_over_values(&second_pass, guide, values, windows, p, noisy, finish)?;
+            std::mem::take(values)
+                .into_par_iter()
+                .map(Padded::into_unpadded)
+                .collect()
+        }
+        None => {
+            let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; nc];
+            let outputs = Outputs {
+                planes: out
+                    .iter_mut()
+                    .map(|o| o.chunks_exact_mut(w).collect())
+                    .collect(),
+                sharp: None,
+                noisy,
+            };
+            pass::run(&second_pass, guide, windows, p, outputs, finish)?;
+            out
+        }
+    };
     drop(merged);
     centre.release();
     match centre.features.wide(nc) {
@@ -791,9 +841,10 @@ fn second_pass(
 
 /// Adds to each linear working value of `out` what `given` gives it
 /// ([`energy::add`]), and takes it to the input's values.
-fn give_back(out: &mut [Vec<f32>], given: Option<&Vec<Vec<f32>>>, space: &Working) {
+fn give_back(out: &mut [Vec<f32>], given: Option<&energy::Given>, space: &Working) {
     for (c, plane) in out.iter_mut().enumerate() {
-        let given = given.map(|g| &g[c][..]);
+        let given = given.map(|g| g.plane(c));
+        let given = given.as_deref();
         plane.par_iter_mut().enumerate().for_each(|(i, v)| {
             let linear = match given {
                 Some(g) => energy::add(*v, g[i]),

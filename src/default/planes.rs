@@ -75,6 +75,26 @@ impl Padded {
             .collect()
     }
 
+    /// The plane's interior, unpadded (`width × height`), in its own buffer: each row
+    /// moved forward to its place (rows in order, so that none is overwritten before it
+    /// has moved), the rest let go.
+    pub(crate) fn into_unpadded(self) -> Vec<f32> {
+        let Padded {
+            mut data,
+            width,
+            height,
+            stride,
+            pad,
+        } = self;
+        for y in 0..height {
+            let from = (y + pad) * stride + pad;
+            data.copy_within(from..from + width, y * width);
+        }
+        data.truncate(width * height);
+        data.shrink_to_fit();
+        data
+    }
+
     /// Index of pixel (x, y) in `data`.
     #[inline]
     pub(crate) fn at(&self, x: usize, y: usize) -> usize {
@@ -191,6 +211,34 @@ pub(crate) fn box_mean_into(
     out: Vec<&mut [f32]>,
     f: impl Fn(f32) -> f32 + Sync,
 ) {
+    box_rows(plane, width, r, edges, tmp);
+    box_columns(tmp, width, height, r, edges, out, f);
+}
+
+/// [`box_mean_into`] of `plane` written over `plane` itself, with `tmp` as scratch: the
+/// same bits.
+pub(crate) fn box_mean_in_place(
+    plane: &mut [f32],
+    width: usize,
+    height: usize,
+    r: usize,
+    edges: Edges,
+    tmp: &mut [f32],
+) {
+    box_rows(plane, width, r, edges, tmp);
+    box_columns(
+        tmp,
+        width,
+        height,
+        r,
+        edges,
+        plane.chunks_exact_mut(width).collect(),
+        |v| v,
+    );
+}
+
+/// The first half of [`box_mean_into`]: each row's means along the row, into `tmp`.
+fn box_rows(plane: &[f32], width: usize, r: usize, edges: Edges, tmp: &mut [f32]) {
     tmp.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let src = &plane[y * width..(y + 1) * width];
         let edge = |x: usize| match edges {
@@ -225,7 +273,19 @@ pub(crate) fn box_mean_into(
             row[x] = edge(x);
         }
     });
-    let tmp = &*tmp;
+}
+
+/// The second half of [`box_mean_into`]: `f` of the means of `tmp`'s row means down the
+/// columns, into the rows `out`.
+fn box_columns(
+    tmp: &[f32],
+    width: usize,
+    height: usize,
+    r: usize,
+    edges: Edges,
+    out: Vec<&mut [f32]>,
+    f: impl Fn(f32) -> f32 + Sync,
+) {
     out.into_par_iter().enumerate().for_each(|(y, row)| {
         // the rows of the window, added in order, so each sum is the same as a per-pixel
         // loop over them
@@ -332,6 +392,11 @@ mod tests {
                             "{w}×{h} r {r} sample {k}: {a} against {b}"
                         );
                     }
+                    // over the plane itself, the same bits
+                    let mut own = p.clone();
+                    box_mean_in_place(&mut own, w, h, r, edges, &mut tmp);
+                    let bits = |v: &[f32]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&own), bits(&out), "{w}×{h} r {r} in place");
                 }
             }
         }

@@ -246,7 +246,9 @@ pub(crate) struct PassPlanes<'a, const N: usize, const M: usize> {
     /// values.
     pub(crate) features: [&'a [f32]; M],
     pub(crate) values: [&'a [f32]; N],
-    pub(crate) z: [&'a [f32]; N],
+    /// z of the centres (unpadded); none: √ of the centre's value, which is z bit for bit
+    /// when κ = 1 (the values are then the linear ones, and z is their square root).
+    pub(crate) z: Option<[&'a [f32]; N]>,
     pub(crate) inv_sigma: &'a [f32],
     pub(crate) rings: Vec<Vec<Offset>>,
     pub(crate) width: usize,
@@ -320,8 +322,11 @@ pub(crate) fn filter_row<const N: usize, const M: usize, const L: usize, F: Fn(f
             sharp_w: [0.0; L],
             sharp_acc: [[0.0; L]; N],
         };
-        let zc: [[f32; L]; N] = std::array::from_fn(|c| load_part(p.z[c], i, n));
         let pc: [[f32; L]; N] = std::array::from_fn(|c| load(p.values[c], index));
+        let zc: [[f32; L]; N] = match p.z {
+            Some(z) => std::array::from_fn(|c| load_part(z[c], i, n)),
+            None => pc.map(|v| v.map(f32::sqrt)),
+        };
         for k in 0..L {
             let mut d = 0f32;
             for c in 0..N {

@@ -27,7 +27,8 @@ use rayon::prelude::*;
 pub(crate) struct PassInput<'a> {
     /// κ-transformed values (linear values for κ = 1), padded by the largest radius.
     pub(crate) values: &'a [Padded],
-    /// The compressed values of the centres, for the centre's own membership.
+    /// The compressed values of the centres, for the centre's own membership; empty: √ of
+    /// the centres' values, z itself when κ = 1 ([`kernel::PassPlanes::z`]).
     pub(crate) z: &'a [Vec<f32>],
     /// 1 / (σ_I · local noise level) per pixel.
     pub(crate) inv_sigma: &'a [f32],
@@ -80,18 +81,106 @@ pub(crate) struct Outputs<'a> {
 pub(crate) fn run<F: Fn(f32) -> f32 + Sync>(
     input: &PassInput,
     guide: &[Padded],
-    (window, max_window): (usize, usize),
+    windows: (usize, usize),
     p: &Params,
     out: Outputs,
+    finish: F,
+) -> Result<()> {
+    dispatch(
+        input,
+        guide.len(),
+        p,
+        Target::Planes(guide, out),
+        windows,
+        finish,
+    )
+}
+
+/// [`run`] whose results are written over its `guide` (padded; its border is left as it
+/// is) rather than into planes of their own, which the caller then does not hold: the
+/// rows are filtered [`CHUNK_ROWS`] at a time, and a chunk's results are written over the
+/// guide only once the next chunk, the last to read those rows of it, is done. The same
+/// bits as [`run`]. The sharp result and the noisy mask, if wanted, go to `sharp` and
+/// `noisy` as in [`Outputs`].
+pub(crate) fn run_over_guide<F: Fn(f32) -> f32 + Sync>(
+    input: &PassInput,
+    guide: &mut [Padded],
+    windows: (usize, usize),
+    p: &Params,
+    (sharp, noisy): (Option<PlaneRows>, Option<&mut [u8]>),
+    finish: F,
+) -> Result<()> {
+    let n = guide.len();
+    dispatch(
+        input,
+        n,
+        p,
+        Target::Guide(guide, sharp, noisy),
+        windows,
+        finish,
+    )
+}
+
+/// [`run`] whose results are written over the interior of its `values` (padded) rather
+/// than into planes of their own, as [`run_over_guide`] writes over its guide: the caller
+/// then takes the results out of those planes ([`Padded::into_unpadded`]). `input`'s own
+/// values are not read (they may be empty). The same bits as [`run`].
+pub(crate) fn run_over_values<F: Fn(f32) -> f32 + Sync>(
+    input: &PassInput,
+    guide: &[Padded],
+    values: &mut [Padded],
+    windows: (usize, usize),
+    p: &Params,
+    noisy: Option<&mut [u8]>,
+    finish: F,
+) -> Result<()> {
+    let n = guide.len();
+    dispatch(
+        input,
+        n,
+        p,
+        Target::Values(guide, values, noisy),
+        windows,
+        finish,
+    )
+}
+
+/// Rows a pass over its own guide ([`run_over_guide`]) filters between writes: at least
+/// the window's radius, so that a chunk's rows are read by the next chunk at most.
+const CHUNK_ROWS: usize = 64;
+
+/// Where a pass reads its guide and writes its results.
+enum Target<'g, 'o> {
+    /// The guide read, the results into planes of their own.
+    Planes(&'g [Padded], Outputs<'o>),
+    /// The results over the guide; the sharp result's rows and the noisy mask.
+    Guide(
+        &'g mut [Padded],
+        Option<PlaneRows<'o>>,
+        Option<&'o mut [u8]>,
+    ),
+    /// The guide read, the results over the values (read from here, not from the
+    /// input); the noisy mask.
+    Values(&'g [Padded], &'g mut [Padded], Option<&'o mut [u8]>),
+}
+
+/// [`pass_n`] for the number of colour channels (`n`, the guide's planes) and of feature
+/// planes of `input`.
+fn dispatch<F: Fn(f32) -> f32 + Sync>(
+    input: &PassInput,
+    n: usize,
+    p: &Params,
+    target: Target,
+    (window, max_window): (usize, usize),
     finish: F,
 ) -> Result<()> {
     let isa = Isa::detect();
     macro_rules! go {
         ($n:literal, $m:literal) => {
-            pass_n::<$n, $m, F>(isa, input, guide, window, max_window, p, out, finish)
+            pass_n::<$n, $m, F>(isa, input, target, window, max_window, p, finish)
         };
     }
-    match (guide.len(), input.features.len()) {
+    match (n, input.features.len()) {
         (1, 0) => go!(1, 0),
         (2, 0) => go!(2, 0),
         (3, 0) => go!(3, 0),
@@ -122,29 +211,22 @@ type OutputRow<'a, const N: usize> = (
     Option<&'a mut [u8]>,
 );
 
-#[allow(clippy::too_many_arguments)]
-fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
-    isa: Isa,
-    input: &PassInput,
-    guide: &[Padded],
-    window: usize,
-    max_window: usize,
+/// What a pass reads: `input` with `guide` and `values` (for `input.values`) as
+/// [`PassPlanes`], the window's rings and the other frames' offsets made for `max_window`
+/// and `p`.
+fn pass_planes<'a, const N: usize, const M: usize>(
+    input: &PassInput<'a>,
+    guide: &'a [Padded],
+    values: &'a [Padded],
+    (window, max_window): (usize, usize),
     p: &Params,
-    out: Outputs,
-    finish: F,
-) {
-    debug_assert!(
-        M == 0 || out.sharp.is_none(),
-        "a sharp result only without features"
-    );
+    sharp: bool,
+) -> PassPlanes<'a, N, M> {
     let (width, height) = (input.width, input.height);
     let (pad, stride) = (guide[0].pad, guide[0].stride);
     let radius = max_window / 2;
     debug_assert!(radius <= pad);
-    debug_assert!(input
-        .values
-        .iter()
-        .all(|v| v.stride == stride && v.pad == pad));
+    debug_assert!(values.iter().all(|v| v.stride == stride && v.pad == pad));
     debug_assert!(input
         .features
         .iter()
@@ -168,11 +250,11 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
             }
         })
         .collect();
-    let planes = PassPlanes::<N, M> {
+    PassPlanes::<N, M> {
         guide: std::array::from_fn(|c| guide[c].data.as_slice()),
         features: std::array::from_fn(|c| input.features[c].data.as_slice()),
-        values: std::array::from_fn(|c| input.values[c].data.as_slice()),
-        z: std::array::from_fn(|c| input.z[c].as_slice()),
+        values: std::array::from_fn(|c| values[c].data.as_slice()),
+        z: (!input.z.is_empty()).then(|| std::array::from_fn(|c| input.z[c].as_slice())),
         inv_sigma: input.inv_sigma,
         rings: rings(radius, p.beta, stride),
         width,
@@ -192,30 +274,191 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
         } else {
             f32::MAX
         },
-        sharp: out.sharp.is_some(),
-    };
-    // One entry per row: that row of every output plane, of the sharp result's and of the
-    // noisy mask.
-    let mut planes_rows: Vec<std::vec::IntoIter<&mut [f32]>> =
-        out.planes.into_iter().map(Vec::into_iter).collect();
-    let mut sharp_rows: Option<Vec<std::vec::IntoIter<&mut [f32]>>> = out
-        .sharp
-        .map(|s| s.into_iter().map(Vec::into_iter).collect());
-    let mut noisy_rows = out.noisy.map(|m| m.chunks_exact_mut(width));
-    let rows: Vec<OutputRow<N>> = (0..height)
+        sharp,
+    }
+}
+
+/// Per plane, its rows.
+pub(crate) type PlaneRows<'a> = Vec<Vec<&'a mut [f32]>>;
+
+/// One row of the sharp result's planes, if there is one, and of the noisy mask, if there
+/// is one.
+type SideRow<'a, const N: usize> = (Option<[&'a mut [f32]; N]>, Option<&'a mut [u8]>);
+
+/// Per plane, an iterator over its rows.
+type Rows<'a> = Vec<std::vec::IntoIter<&'a mut [f32]>>;
+
+/// The next `count` rows of the sharp result's planes (if any) and of the noisy mask (if
+/// any), row by row.
+fn next_rows<'a, const N: usize>(
+    sharp: &mut Option<Rows<'a>>,
+    noisy: &mut Option<std::slice::ChunksExactMut<'a, u8>>,
+    count: usize,
+) -> Vec<SideRow<'a, N>> {
+    (0..count)
         .map(|_| {
             (
-                std::array::from_fn(|c| planes_rows[c].next().expect("one row per plane")),
-                sharp_rows
+                sharp
                     .as_mut()
                     .map(|s| std::array::from_fn(|c| s[c].next().expect("one row per plane"))),
-                noisy_rows.as_mut().and_then(Iterator::next),
+                noisy.as_mut().and_then(Iterator::next),
             )
         })
-        .collect();
-    rows.into_par_iter()
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
+    isa: Isa,
+    input: &PassInput,
+    target: Target,
+    window: usize,
+    max_window: usize,
+    p: &Params,
+    finish: F,
+) {
+    let (width, height) = (input.width, input.height);
+    let windows = (window, max_window);
+    match target {
+        Target::Planes(guide, out) => {
+            debug_assert!(
+                M == 0 || out.sharp.is_none(),
+                "a sharp result only without features"
+            );
+            let sharp = out.sharp.is_some();
+            let planes = pass_planes::<N, M>(input, guide, input.values, windows, p, sharp);
+            // One entry per row: that row of every output plane, of the sharp result's and
+            // of the noisy mask.
+            let mut planes_rows: Rows = out.planes.into_iter().map(Vec::into_iter).collect();
+            let mut sharp_rows: Option<Rows> = out
+                .sharp
+                .map(|s| s.into_iter().map(Vec::into_iter).collect());
+            let mut noisy_rows = out.noisy.map(|m| m.chunks_exact_mut(width));
+            let rows: Vec<OutputRow<N>> = next_rows(&mut sharp_rows, &mut noisy_rows, height)
+                .into_iter()
+                .map(|(sharp, noisy)| {
+                    (
+                        std::array::from_fn(|c| planes_rows[c].next().expect("one row per plane")),
+                        sharp,
+                        noisy,
+                    )
+                })
+                .collect();
+            rows.into_par_iter()
+                .enumerate()
+                .for_each(|(y, (mut orow, mut srow, noisy))| {
+                    filter_row_on(isa, &planes, y, &mut orow, srow.as_mut(), noisy, &finish);
+                });
+        }
+        Target::Guide(guide, sharp, noisy) => {
+            debug_assert!(
+                M == 0 || sharp.is_none(),
+                "a sharp result only without features"
+            );
+            let has_sharp = sharp.is_some();
+            let sharp_rows: Option<Rows> =
+                sharp.map(|s| s.into_iter().map(Vec::into_iter).collect());
+            let read = |guide: &[Padded], y: usize, rows: &mut [OutputRow<N>]| {
+                let planes = pass_planes::<N, M>(input, guide, input.values, windows, p, has_sharp);
+                filter_rows(isa, &planes, y, rows, &finish);
+            };
+            over(
+                guide,
+                (width, height),
+                max_window / 2,
+                (sharp_rows, noisy),
+                read,
+            );
+        }
+        Target::Values(guide, values, noisy) => {
+            let read = |values: &[Padded], y: usize, rows: &mut [OutputRow<N>]| {
+                let planes = pass_planes::<N, M>(input, guide, values, windows, p, false);
+                filter_rows(isa, &planes, y, rows, &finish);
+            };
+            over(values, (width, height), max_window / 2, (None, noisy), read);
+        }
+    }
+}
+
+/// [`filter_row_on`] of `rows`, the output rows of image rows `y0..`, in parallel.
+fn filter_rows<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
+    isa: Isa,
+    planes: &PassPlanes<N, M>,
+    y0: usize,
+    rows: &mut [OutputRow<N>],
+    finish: &F,
+) {
+    rows.par_iter_mut()
         .enumerate()
-        .for_each(|(y, (mut orow, mut srow, noisy))| {
-            filter_row_on(isa, &planes, y, &mut orow, srow.as_mut(), noisy, &finish);
+        .for_each(|(k, (orow, srow, noisy))| {
+            let noisy = noisy.as_deref_mut();
+            filter_row_on(isa, planes, y0 + k, orow, srow.as_mut(), noisy, finish);
         });
+}
+
+/// Filters the rows of an image `width × height` [`CHUNK_ROWS`] at a time (at least
+/// `radius`, the farthest row a pixel's result reads) with `read`, which takes the
+/// `planes` it writes over, a chunk's first row and its output rows: each chunk's
+/// results are written over the interior of `planes` once the next chunk, the last to
+/// read those rows, is done. The sharp result's rows and the noisy mask, if any, are
+/// handed out to the chunks in order.
+fn over<'o, const N: usize>(
+    planes: &mut [Padded],
+    (width, height): (usize, usize),
+    radius: usize,
+    (mut sharp_rows, noisy): (Option<Rows<'o>>, Option<&'o mut [u8]>),
+    read: impl Fn(&[Padded], usize, &mut [OutputRow<N>]),
+) {
+    let mut noisy_rows = noisy.map(|m| m.chunks_exact_mut(width));
+    let chunk = CHUNK_ROWS.max(radius).max(1);
+    // the chunk done last, not yet written: its first row and its rows per plane
+    let mut pending: Option<(usize, Vec<Vec<f32>>)> = None;
+    let mut spare: Option<Vec<Vec<f32>>> = None;
+    for y0 in (0..height).step_by(chunk) {
+        let y1 = (y0 + chunk).min(height);
+        let mut staged = spare
+            .take()
+            .unwrap_or_else(|| vec![vec![0f32; chunk * width]; N]);
+        {
+            let mut staged_rows: Rows = staged
+                .iter_mut()
+                .map(|s| s.chunks_exact_mut(width).collect::<Vec<_>>().into_iter())
+                .collect();
+            let mut rows: Vec<OutputRow<N>> = next_rows(&mut sharp_rows, &mut noisy_rows, y1 - y0)
+                .into_iter()
+                .map(|(sharp, noisy)| {
+                    let out =
+                        std::array::from_fn(|c| staged_rows[c].next().expect("a chunk's rows"));
+                    (out, sharp, noisy)
+                })
+                .collect();
+            read(planes, y0, &mut rows);
+        }
+        // the chunk before this one is read by no chunk after it
+        if let Some((p0, rows)) = pending.take() {
+            write_rows(planes, p0, &rows, chunk);
+            spare = Some(rows);
+        }
+        pending = Some((y0, staged));
+    }
+    if let Some((p0, rows)) = pending {
+        write_rows(planes, p0, &rows, chunk);
+    }
+}
+
+/// Writes `rows` (per plane, up to `count` rows of the planes' width, from row `y0`) over
+/// the interior of `planes`, as far as the planes have rows.
+fn write_rows(planes: &mut [Padded], y0: usize, rows: &[Vec<f32>], count: usize) {
+    for (plane, rows) in planes.iter_mut().zip(rows) {
+        let (w, h) = (plane.width, plane.height);
+        for (k, dst) in plane
+            .rows_mut()
+            .into_iter()
+            .skip(y0)
+            .take(count.min(h - y0))
+            .enumerate()
+        {
+            dst.copy_from_slice(&rows[k * w..][..w]);
+        }
+    }
 }

@@ -212,6 +212,30 @@ struct OtherCase {
 /// Runs a pass on `isa`, returning the planes (unfinished), the noisy mask and, without
 /// feature planes, the sharp result (else no planes).
 fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>, Vec<Vec<f32>>) {
+    run_pass_with(isa, case, p, &case.z, Into::Planes)
+}
+
+/// Where a test's pass writes its results.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Into {
+    /// Planes of their own ([`run`]).
+    Planes,
+    /// Over the guide ([`run_over_guide`]).
+    Guide,
+    /// Over the values ([`run_over_values`]).
+    Values,
+}
+
+/// [`run_pass`] with the centres' z planes `z` (none: √ of their values), the results
+/// written `into`. Written over a plane, the results are taken from its interior, and its
+/// border must be as it was.
+fn run_pass_with(
+    isa: Isa,
+    case: &Case,
+    p: &Params,
+    z: &[Vec<f32>],
+    into: Into,
+) -> (Vec<Vec<f32>>, Vec<u8>, Vec<Vec<f32>>) {
     let ((width, height), (window, max_window)) = (case.size, case.window);
     let pad = max_window / 2;
     let padded = |planes: &[Vec<f32>]| -> Vec<Padded> {
@@ -220,11 +244,13 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>, Vec<V
             .map(|v| Padded::map(v, width, height, pad, |v| v))
             .collect()
     };
-    let (values, guide, features) = (
+    let (values, mut guide, features) = (
         padded(&case.values),
         padded(&case.guide),
         padded(&case.features),
     );
+    // the values a pass over its values writes over (the input then holds none)
+    let mut own_values = padded(&case.values);
     let others: Vec<[Vec<Padded>; 3]> = case
         .others
         .iter()
@@ -241,17 +267,6 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>, Vec<V
             penalty: o.penalty.as_deref(),
         })
         .collect();
-    let input = PassInput {
-        regression: case.regression,
-        target: &case.target,
-        values: &values,
-        z: &case.z,
-        inv_sigma: &case.inv_sigma,
-        features: &features,
-        others: &other_inputs,
-        width,
-        height,
-    };
     let mut out = vec![vec![0f32; width * height]; 3];
     let mut sharp = if features.is_empty() {
         vec![vec![0f32; width * height]; 3]
@@ -264,28 +279,65 @@ fn run_pass(isa: Isa, case: &Case, p: &Params) -> (Vec<Vec<f32>>, Vec<u8>, Vec<V
         3 => pass_n::<3, 3, fn(f32) -> f32>,
         _ => pass_n::<3, 6, fn(f32) -> f32>,
     };
-    go(
-        isa,
-        &input,
-        &guide,
-        window,
-        max_window,
-        p,
-        Outputs {
-            planes: out
-                .iter_mut()
-                .map(|o| o.chunks_exact_mut(width).collect())
-                .collect(),
-            sharp: (!sharp.is_empty()).then(|| {
-                sharp
+    let sharp_rows = (!sharp.is_empty()).then(|| {
+        sharp
+            .iter_mut()
+            .map(|o| o.chunks_exact_mut(width).collect())
+            .collect()
+    });
+    let before =
+        |planes: &[Padded]| -> Vec<Vec<f32>> { planes.iter().map(|p| p.data.clone()).collect() };
+    let (values_before, guide_before) = (before(&own_values), before(&guide));
+    let no_values: Vec<Padded> = Vec::new();
+    let input = PassInput {
+        regression: case.regression,
+        target: &case.target,
+        values: if into == Into::Values {
+            &no_values
+        } else {
+            &values
+        },
+        z,
+        inv_sigma: &case.inv_sigma,
+        features: &features,
+        others: &other_inputs,
+        width,
+        height,
+    };
+    let target = match into {
+        Into::Planes => Target::Planes(
+            &guide,
+            Outputs {
+                planes: out
                     .iter_mut()
                     .map(|o| o.chunks_exact_mut(width).collect())
-                    .collect()
-            }),
-            noisy: Some(&mut noisy),
-        },
-        |v| v,
-    );
+                    .collect(),
+                sharp: sharp_rows,
+                noisy: Some(&mut noisy),
+            },
+        ),
+        Into::Guide => Target::Guide(&mut guide, sharp_rows, Some(&mut noisy)),
+        Into::Values => Target::Values(&guide, &mut own_values, Some(&mut noisy)),
+    };
+    go(isa, &input, target, window, max_window, p, |v| v);
+    let written = match into {
+        Into::Planes => None,
+        Into::Guide => Some((guide, guide_before)),
+        Into::Values => Some((own_values, values_before)),
+    };
+    if let Some((planes, before)) = written {
+        for (plane, before) in planes.iter().zip(&before) {
+            // the border as it was, and the interior the results
+            for (i, (&v, &b)) in plane.data.iter().zip(before).enumerate() {
+                let (x, y) = (i % plane.stride, i / plane.stride);
+                let inside = (pad..pad + width).contains(&x) && (pad..pad + height).contains(&y);
+                if !inside {
+                    assert_eq!(v.to_bits(), b.to_bits(), "{into:?}: border sample {i}");
+                }
+            }
+        }
+        out = planes.into_iter().map(Padded::into_unpadded).collect();
+    }
     (out, noisy, sharp)
 }
 
@@ -399,6 +451,85 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                     "{isa:?}, seed {seed}, {m} features, {regression:?}"
                 );
                 assert_eq!(bits(&got.2), bits(&base.2), "{isa:?}, seed {seed}, sharp");
+                // with no z planes the pass takes √ of the centres' values, which is what
+                // z is here (and in the preset at κ = 1): the same bits
+                let root = run_pass_with(isa, &case, &p, &[], Into::Planes);
+                assert_eq!(
+                    bits(&root.0),
+                    bits(&base.0),
+                    "{isa:?}, seed {seed}, √ values"
+                );
+                assert_eq!(root.1, base.1, "{isa:?}, seed {seed}, √ values");
+                assert_eq!(
+                    bits(&root.2),
+                    bits(&base.2),
+                    "{isa:?}, seed {seed}, √ values"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn passes_over_their_guide_or_their_values_give_the_same_bits() {
+    // frames of more than one chunk (CHUNK_ROWS), and of a row; windows that read up to
+    // 12 rows away
+    for (seed, size, window) in [
+        (11, (9, 150), (3, 9)),
+        (12, (5, 129), (7, 7)),
+        (13, (13, 64), (5, 25)),
+        (14, (6, 65), (3, 5)),
+        (15, (7, 1), (3, 9)),
+    ] {
+        let (width, height) = size;
+        let regression = Some(Regression {
+            ridge: 0.05,
+            blend: 0.4,
+        });
+        for (m, regression) in [(0, None), (3, regression), (6, None)] {
+            let values = planes(width, height, 3, seed);
+            let case = Case {
+                z: values
+                    .iter()
+                    .map(|v| v.iter().map(|v| v.sqrt()).collect())
+                    .collect(),
+                values,
+                guide: planes(width, height, 3, seed + 100),
+                inv_sigma: planes(width, height, 1, seed + 200)[0]
+                    .iter()
+                    .map(|v| 1.0 + 4.0 * v.min(1.0))
+                    .collect(),
+                features: planes(width, height, m, seed + 300),
+                regression,
+                target: Vec::new(),
+                others: Vec::new(),
+                size,
+                window,
+            };
+            let p = Params::DEFAULT;
+            for isa in Isa::all() {
+                let bits = |v: &[Vec<f32>]| -> Vec<u32> {
+                    v.iter().flatten().map(|v| v.to_bits()).collect()
+                };
+                let base = run_pass(isa, &case, &p);
+                // the first sample that differs, if any
+                let first = |a: Vec<u32>, b: Vec<u32>| a.iter().zip(&b).position(|(a, b)| a != b);
+                for into in [Into::Guide, Into::Values] {
+                    let got = run_pass_with(isa, &case, &p, &case.z, into);
+                    let what = format!("{isa:?}, seed {seed}, {m} features, over the {into:?}");
+                    let d = first(bits(&got.0), bits(&base.0));
+                    assert_eq!(d, None, "{what}: the results differ from sample {d:?}");
+                    let d = got.1.iter().zip(&base.1).position(|(a, b)| a != b);
+                    assert_eq!(d, None, "{what}: the noisy masks differ from pixel {d:?}");
+                    // (a pass over its values, the second, makes no sharp result)
+                    if into == Into::Guide {
+                        let d = first(bits(&got.2), bits(&base.2));
+                        assert_eq!(
+                            d, None,
+                            "{what}: the sharp results differ from sample {d:?}"
+                        );
+                    }
+                }
             }
         }
     }
