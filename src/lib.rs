@@ -83,11 +83,11 @@ pub fn denoise_guided(input: &Image, guides: &Guides, params: &Params) -> Result
     }
 }
 
-/// [`denoise_guided`] of an `input` it may let go: the default preset frees its colour
-/// planes as soon as it has made its working planes from them, a frame less at its peak
-/// (the paper preset reads the input to its last stage, and borrows it as before). For
-/// the command line, which does not need the input after filtering it.
-pub(crate) fn denoise_owned(input: Image, guides: &Guides, params: &Params) -> Result<Denoised> {
+/// [`denoise_guided`] of an `input` it may let go, with the same output: the default
+/// preset frees the input's colour planes as soon as it has made its working planes from
+/// them, a frame less at its peak (the paper preset reads the input to its last stage).
+/// For a caller that does not need the input after filtering it, as the command line.
+pub fn denoise_owned(input: Image, guides: &Guides, params: &Params) -> Result<Denoised> {
     params.validate()?;
     guides.check(input.width, input.height)?;
     match params.preset {

@@ -2,7 +2,8 @@
 //! whole frame's output bit for bit: both presets, with and without render passes, PNG
 //! and EXR, bands from a single row to most of the frame, and a frame whose image-wide
 //! statistics (exposure, noise correlation, median noise level) a band alone would
-//! measure differently.
+//! measure differently. And an image given to the filter (`awam::denoise_owned`, which
+//! frees its planes early) comes out as one lent to it.
 
 mod common;
 
@@ -187,4 +188,29 @@ fn a_band_of_no_rows_is_refused() {
     let img = Image::new(4, 4, vec![vec![1.0; 16]], None, Transfer::Linear).unwrap();
     let err = awam::denoise_in_bands(&img, &Guides::NONE, &Params::DEFAULT, 0).unwrap_err();
     assert!(err.to_string().contains("at least one row"), "{err}");
+}
+
+#[test]
+fn an_image_given_to_the_filter_comes_out_as_one_lent_to_it() {
+    let (cornell, _) = frame("cornell", "cornell_0004spp.exr");
+    let (room, room_guides) = frame("room", "room_0004spp.exr");
+    // κ = 1 takes z from the values, other κ keep z's planes
+    let kappa = |k: f64| Params {
+        kappa: k,
+        ..Params::DEFAULT
+    };
+    for (img, guides, what) in [
+        (&cornell, &Guides::NONE, "cornell"),
+        (&room, &room_guides, "room with passes"),
+    ] {
+        for (p, preset) in [
+            (Params::DEFAULT, "default"),
+            (kappa(0.5), "default, kappa 0.5"),
+            (Params::PAPER, "paper"),
+        ] {
+            let lent = awam::denoise_guided(img, guides, &p).unwrap();
+            let given = awam::denoise_owned(img.clone(), guides, &p).unwrap();
+            assert_same(&given, &lent, &format!("{what}, {preset}"));
+        }
+    }
 }

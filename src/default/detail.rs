@@ -7,7 +7,10 @@
 //! image too. The sharp estimate is the same pass with spatial weight β^(−3d), made in
 //! the same loop ([`super::pass::Outputs::sharp`]).
 
-use super::planes::{box_mean_in_place, Edges, Padded};
+use super::pass::Chunks;
+use super::planes::{box_column, box_row, Edges};
+#[cfg(test)]
+use super::planes::{box_mean_in_place, Padded};
 use rayon::prelude::*;
 
 /// The squared difference of the two estimates is averaged over this radius (7×7, the
@@ -26,7 +29,9 @@ pub(crate) const FULL_FROM: f32 = 0.25;
 /// divided by the square of the pixel's noise level, `1 / (σ_I · ι)` with ι from
 /// `inv_sigma` (unpadded); 0 where that is not a number (a σ_I too large for f32 makes ι 0
 /// and σ_I infinite). [`keep_detail`] moves the guide by it, and the non-local pass (3.5)
-/// gives way by it.
+/// gives way by it. The preset makes it chunk by chunk ([`Detail`]); this is its twin over
+/// whole planes, for the tests.
+#[cfg(test)]
 pub(crate) fn texture(
     guide: &[Padded],
     sharp: &[Padded],
@@ -75,7 +80,9 @@ pub(crate) fn texture(
 
 /// Moves each pixel of `guide` (padded, in z) towards `sharp` (padded alike) by
 /// `t = clamp((q − DETAIL_FROM) / (FULL_FROM − DETAIL_FROM), 0, 1)`, q from `texture`
-/// ([`texture`] of the two).
+/// ([`texture`] of the two). The preset does it chunk by chunk ([`Detail`]); this is its
+/// twin over whole planes, for the tests.
+#[cfg(test)]
 pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], texture: &[f32]) {
     let Some(first) = guide.first() else {
         return;
@@ -96,6 +103,104 @@ pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], texture: &[f32
                     *g += t * (s - *g);
                 }
             });
+    }
+}
+
+/// [`texture`] and [`keep_detail`] made chunk by chunk as the first pass writes its
+/// results over its guide ([`super::pass::run_over_guide`]), with the same bits: a chunk's
+/// squared differences when it is filtered, and its measure of texture and its move
+/// towards the sharp estimate just before it is written, once the next chunk, which holds
+/// the last rows its 7×7 means read, is filtered too. The frame then holds no sharp
+/// result, only the chunks the pass holds.
+pub(crate) struct Detail<'a> {
+    inv_sigma: &'a [f32],
+    sigma_i: f32,
+    width: usize,
+    height: usize,
+    /// Per pixel, the squared difference of the two estimates averaged over the channels,
+    /// as rows are filtered.
+    d2: Vec<f32>,
+    /// The measure of texture per pixel, as rows are finished.
+    texture: Vec<f32>,
+}
+
+impl<'a> Detail<'a> {
+    /// For a frame `width × height` whose `1 / (σ_I · ι)` per pixel is `inv_sigma`.
+    pub(crate) fn new(inv_sigma: &'a [f32], sigma_i: f32, width: usize, height: usize) -> Self {
+        Detail {
+            inv_sigma,
+            sigma_i,
+            width,
+            height,
+            d2: vec![0f32; width * height],
+            texture: vec![0f32; width * height],
+        }
+    }
+
+    /// The measure of texture, once every chunk is finished ([`texture`]).
+    pub(crate) fn into_texture(self) -> Vec<f32> {
+        self.texture
+    }
+}
+
+impl Chunks for Detail<'_> {
+    fn filtered(&mut self, y0: usize, rows: usize, results: &[Vec<f32>], sharp: &[Vec<f32>]) {
+        let w = self.width;
+        let nc = results.len() as f32;
+        self.d2[y0 * w..(y0 + rows) * w]
+            .par_chunks_exact_mut(w)
+            .enumerate()
+            .for_each(|(k, row)| {
+                for (g, s) in results.iter().zip(sharp) {
+                    let (g, s) = (&g[k * w..][..w], &s[k * w..][..w]);
+                    for ((o, g), s) in row.iter_mut().zip(g).zip(s) {
+                        let e = g - s;
+                        *o += e * e;
+                    }
+                }
+                row.iter_mut().for_each(|o| *o /= nc);
+            });
+    }
+
+    fn finish(&mut self, y0: usize, rows: usize, results: &mut [Vec<f32>], sharp: &[Vec<f32>]) {
+        let (w, h, r) = (self.width, self.height, DETAIL_RADIUS);
+        // the row means of the rows the chunk's 7×7 means read
+        let (a, b) = (y0.saturating_sub(r), (y0 + rows + r).min(h));
+        let mut means = vec![0f32; (b - a) * w];
+        let d2 = &self.d2;
+        means
+            .par_chunks_exact_mut(w)
+            .enumerate()
+            .for_each(|(k, row)| box_row(&d2[(a + k) * w..][..w], r, Edges::Cut, row));
+        let at = |yy: usize| &means[(yy - a) * w..][..w];
+        let (inv_sigma, sigma_i) = (self.inv_sigma, self.sigma_i);
+        let texture = &mut self.texture[y0 * w..(y0 + rows) * w];
+        texture
+            .par_chunks_exact_mut(w)
+            .enumerate()
+            .for_each(|(k, row)| {
+                let y = y0 + k;
+                box_column(at, y, h, r, Edges::Cut, row, |v| v);
+                for (m, &inv) in row.iter_mut().zip(&inv_sigma[y * w..][..w]) {
+                    let l = sigma_i * inv;
+                    let q = *m * l * l;
+                    *m = if q.is_nan() { 0.0 } else { q };
+                }
+            });
+        let texture = &*texture;
+        for (g, s) in results.iter_mut().zip(sharp) {
+            g[..rows * w]
+                .par_chunks_exact_mut(w)
+                .zip(s[..rows * w].par_chunks_exact(w))
+                .enumerate()
+                .for_each(|(k, (g, s))| {
+                    let q = &texture[k * w..][..w];
+                    for ((g, &s), &q) in g.iter_mut().zip(s).zip(q) {
+                        let t = share(q);
+                        *g += t * (s - *g);
+                    }
+                });
+        }
     }
 }
 
@@ -185,6 +290,70 @@ mod tests {
             }
         }
         assert!(low > 0 && high > 0 && between > 0, "{low} {high} {between}");
+    }
+
+    /// [`Detail`] fed chunk by chunk, in the order a pass over its guide feeds it (a chunk
+    /// finished once the next is filtered), gives the bits of [`texture`] and
+    /// [`keep_detail`] over the whole planes.
+    #[test]
+    fn detail_by_chunks_is_the_whole_planes_twin_bit_for_bit() {
+        for (width, height) in [(19, 13), (7, 40), (5, 3), (1, 9)] {
+            let g = planes(width, height, 3, 31);
+            let s = planes(width, height, 3, 32);
+            let inv: Vec<f32> = planes(width, height, 1, 33)[0]
+                .iter()
+                .map(|v| 0.2 + 2.0 * v.min(1.0))
+                .collect();
+            let sigma_i = 2.1f32;
+            let mut guide = padded(&g, width, height);
+            let sp = padded(&s, width, height);
+            let want_q = texture(&guide, &sp, &inv, sigma_i);
+            keep_detail(&mut guide, &sp, &want_q);
+            let bits = |v: &[f32]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            // chunks of one row up to more than the frame; at least the 7×7 means' radius
+            // in the preset, so the ones below it only check the order of the calls
+            for chunk in [DETAIL_RADIUS, 4, 5, 64] {
+                let mut detail = Detail::new(&inv, sigma_i, width, height);
+                let rows = |planes: &[Vec<f32>], y0: usize, n: usize| -> Vec<Vec<f32>> {
+                    planes
+                        .iter()
+                        .map(|p| p[y0 * width..(y0 + n) * width].to_vec())
+                        .collect()
+                };
+                let mut got = vec![0f32; 3 * width * height];
+                let mut pending: Option<(usize, usize)> = None;
+                let mut finish = |detail: &mut Detail, (y0, n): (usize, usize)| {
+                    let mut results = rows(&g, y0, n);
+                    detail.finish(y0, n, &mut results, &rows(&s, y0, n));
+                    for (c, r) in results.iter().enumerate() {
+                        got[(c * height + y0) * width..][..n * width].copy_from_slice(r);
+                    }
+                };
+                for y0 in (0..height).step_by(chunk) {
+                    let n = chunk.min(height - y0);
+                    detail.filtered(y0, n, &rows(&g, y0, n), &rows(&s, y0, n));
+                    if let Some(done) = pending.take() {
+                        finish(&mut detail, done);
+                    }
+                    pending = Some((y0, n));
+                }
+                if let Some(done) = pending {
+                    finish(&mut detail, done);
+                }
+                let want: Vec<f32> = guide.iter().flat_map(|p| p.rows().concat()).collect();
+                assert_eq!(
+                    bits(&got),
+                    bits(&want),
+                    "{width}×{height}, chunks of {chunk}"
+                );
+                let q = detail.into_texture();
+                assert_eq!(
+                    bits(&q),
+                    bits(&want_q),
+                    "{width}×{height}, chunks of {chunk}"
+                );
+            }
+        }
     }
 
     /// Where the two estimates differ by about the noise, the guide stays; where they

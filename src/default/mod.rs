@@ -241,6 +241,12 @@ fn prepare_working(
     let rho = given.map_or_else(|| correlation::noise_correlation(&z, w, h), |g| g.rho);
     let (firefly_mask, sparks, mut inv_sigma) =
         cleaned(&mut linear, &mut z, (w, h), p, rho, accumulated);
+    // the noise level is z's last reader but the first guide and the passes' centres: at
+    // κ = 1 they take √ of the values instead, the same bits, and the frame holds no z
+    let roots = space.kappa() == 1.0;
+    if roots {
+        z = Vec::new();
+    }
     // 3.3: what the stage took from each firefly, given back where they gather
     let taken: Vec<(usize, Vec<f32>)> = sparks
         .iter()
@@ -290,12 +296,11 @@ fn prepare_working(
     };
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
-    // the first guide is z's last reader that is not a centre: at κ = 1 the passes take
-    // a centre's z as √ of its value, the same bits, and the frame holds no z planes
-    let first_guide = planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad);
-    if kappa == 1.0 {
-        z = Vec::new();
-    }
+    let first_guide = if roots {
+        planes::box_means_of_roots(&values, FIRST_GUIDE_RADIUS, pad)
+    } else {
+        planes::box_means(&z, w, h, FIRST_GUIDE_RADIUS, pad)
+    };
     // 3.5, pass 1: fixed window, guided by the 3×3 mean of z; its result, back in z, is
     // the guide of pass 2. It reads no feature planes: its guide is sharper where the
     // colour alone decides (up to 0.34 dB better, at 2–4 spp, on both fixtures with
@@ -319,33 +324,28 @@ fn prepare_working(
     // to 0.38 dB against no passes (checker_aov 32 spp). Not for an accumulation
     // (section 5): on the still Mitsuba shot its worst frame at --temporal 4 fell from
     // +1.02 to +0.98 dB over the spatial mode
-    let mut sharp: Vec<Padded> = if !features.carries_albedo() && !accumulated {
-        (0..nc).map(|_| Padded::zeros(w, h, pad)).collect()
-    } else {
-        Vec::new()
-    };
-    let sharp_rows = (!sharp.is_empty()).then(|| sharp.iter_mut().map(Padded::rows_mut).collect());
+    let sharp = !features.carries_albedo() && !accumulated;
     // the pass's results, the second pass's guide, take the first guide's planes (both
-    // with a zero border)
+    // with a zero border); with the sharp result, the measure of texture the guide moves
+    // by, and pass 3 gives way by, is made as the chunks are written (an accumulation
+    // takes its centre frame's, denoise_temporal)
     let mut guide = first_guide;
-    pass::run_over_guide(
-        &first_input,
-        &mut guide,
-        (first, first),
-        p,
-        (sharp_rows, None),
-        |u| space.to_z(u),
-    )?;
-    // the measure of texture the guide moves by, and pass 3 gives way by; an accumulation
-    // takes its centre frame's (denoise_temporal)
-    let texture = if sharp.is_empty() {
-        Vec::new()
+    let to_z = |u| space.to_z(u);
+    let texture = if sharp {
+        let mut detail = detail::Detail::new(&inv_sigma, p.sigma_i as f32, w, h);
+        pass::run_over_guide(
+            &first_input,
+            &mut guide,
+            (first, first),
+            p,
+            Some(&mut detail),
+            to_z,
+        )?;
+        detail.into_texture()
     } else {
-        let texture = detail::texture(&guide, &sharp, &inv_sigma, p.sigma_i as f32);
-        detail::keep_detail(&mut guide, &sharp, &texture);
-        texture
+        pass::run_over_guide(&first_input, &mut guide, (first, first), p, None, to_z)?;
+        Vec::new()
     };
-    drop(sharp);
     Ok(Prepared {
         space,
         values,

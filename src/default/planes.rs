@@ -216,7 +216,8 @@ pub(crate) fn box_mean_into(
 }
 
 /// [`box_mean_into`] of `plane` written over `plane` itself, with `tmp` as scratch: the
-/// same bits.
+/// same bits (the whole-plane twin of the texture measure's means, for the tests).
+#[cfg(test)]
 pub(crate) fn box_mean_in_place(
     plane: &mut [f32],
     width: usize,
@@ -240,39 +241,44 @@ pub(crate) fn box_mean_in_place(
 /// The first half of [`box_mean_into`]: each row's means along the row, into `tmp`.
 fn box_rows(plane: &[f32], width: usize, r: usize, edges: Edges, tmp: &mut [f32]) {
     tmp.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
-        let src = &plane[y * width..(y + 1) * width];
-        let edge = |x: usize| match edges {
-            Edges::Cut => {
-                let (a, b) = (x.saturating_sub(r), (x + r + 1).min(width));
-                src[a..b].iter().sum::<f32>() / (b - a) as f32
-            }
-            Edges::Repeat => {
-                let mut sum = 0f32;
-                for xx in x as isize - r as isize..=(x + r) as isize {
-                    sum += src[xx.clamp(0, width as isize - 1) as usize];
-                }
-                sum / (2 * r + 1) as f32
-            }
-        };
-        if width <= 2 * r {
-            row.iter_mut().enumerate().for_each(|(x, o)| *o = edge(x));
-            return;
-        }
-        // the interior, one shifted row at a time: the same additions in the same order
-        let inner = &mut row[r..width - r];
-        inner.copy_from_slice(&src[..width - 2 * r]);
-        for k in 1..=2 * r {
-            inner
-                .iter_mut()
-                .zip(&src[k..width - 2 * r + k])
-                .for_each(|(o, v)| *o += v);
-        }
-        let n = (2 * r + 1) as f32;
-        inner.iter_mut().for_each(|o| *o /= n);
-        for x in (0..r).chain(width - r..width) {
-            row[x] = edge(x);
-        }
+        box_row(&plane[y * width..(y + 1) * width], r, edges, row);
     });
+}
+
+/// The means of one row `src` along the row, radius `r`, into `row` (as long).
+pub(crate) fn box_row(src: &[f32], r: usize, edges: Edges, row: &mut [f32]) {
+    let width = src.len();
+    let edge = |x: usize| match edges {
+        Edges::Cut => {
+            let (a, b) = (x.saturating_sub(r), (x + r + 1).min(width));
+            src[a..b].iter().sum::<f32>() / (b - a) as f32
+        }
+        Edges::Repeat => {
+            let mut sum = 0f32;
+            for xx in x as isize - r as isize..=(x + r) as isize {
+                sum += src[xx.clamp(0, width as isize - 1) as usize];
+            }
+            sum / (2 * r + 1) as f32
+        }
+    };
+    if width <= 2 * r {
+        row.iter_mut().enumerate().for_each(|(x, o)| *o = edge(x));
+        return;
+    }
+    // the interior, one shifted row at a time: the same additions in the same order
+    let inner = &mut row[r..width - r];
+    inner.copy_from_slice(&src[..width - 2 * r]);
+    for k in 1..=2 * r {
+        inner
+            .iter_mut()
+            .zip(&src[k..width - 2 * r + k])
+            .for_each(|(o, v)| *o += v);
+    }
+    let n = (2 * r + 1) as f32;
+    inner.iter_mut().for_each(|o| *o /= n);
+    for x in (0..r).chain(width - r..width) {
+        row[x] = edge(x);
+    }
 }
 
 /// The second half of [`box_mean_into`]: `f` of the means of `tmp`'s row means down the
@@ -286,29 +292,41 @@ fn box_columns(
     out: Vec<&mut [f32]>,
     f: impl Fn(f32) -> f32 + Sync,
 ) {
+    let at = |yy: usize| &tmp[yy * width..(yy + 1) * width];
     out.into_par_iter().enumerate().for_each(|(y, row)| {
-        // the rows of the window, added in order, so each sum is the same as a per-pixel
-        // loop over them
-        let (a, b) = match edges {
-            Edges::Cut => (
-                y.saturating_sub(r) as isize,
-                (y + r + 1).min(height) as isize,
-            ),
-            Edges::Repeat => (y as isize - r as isize, (y + r + 1) as isize),
-        };
-        let at = |yy: isize| {
-            let yy = yy.clamp(0, height as isize - 1) as usize;
-            &tmp[yy * width..(yy + 1) * width]
-        };
-        row.copy_from_slice(at(a));
-        for yy in a + 1..b {
-            for (o, t) in row.iter_mut().zip(at(yy)) {
-                *o += t;
-            }
-        }
-        let n = (b - a) as f32;
-        row.iter_mut().for_each(|o| *o = f(*o / n));
+        box_column(at, y, height, r, edges, row, &f);
     });
+}
+
+/// Row `y` of an image `height` rows tall: `f` of the means down the columns, radius `r`,
+/// of the row means `at(yy)` gives for row `yy`, into `row`.
+pub(crate) fn box_column<'t>(
+    at: impl Fn(usize) -> &'t [f32],
+    y: usize,
+    height: usize,
+    r: usize,
+    edges: Edges,
+    row: &mut [f32],
+    f: impl Fn(f32) -> f32,
+) {
+    // the rows of the window, added in order, so each sum is the same as a per-pixel
+    // loop over them
+    let (a, b) = match edges {
+        Edges::Cut => (
+            y.saturating_sub(r) as isize,
+            (y + r + 1).min(height) as isize,
+        ),
+        Edges::Repeat => (y as isize - r as isize, (y + r + 1) as isize),
+    };
+    let at = |yy: isize| at(yy.clamp(0, height as isize - 1) as usize);
+    row.copy_from_slice(at(a));
+    for yy in a + 1..b {
+        for (o, t) in row.iter_mut().zip(at(yy)) {
+            *o += t;
+        }
+    }
+    let n = (b - a) as f32;
+    row.iter_mut().for_each(|o| *o = f(*o / n));
 }
 
 /// The `r`-radius box mean of each plane of `z` (outside the image, its edges repeat), as
@@ -334,6 +352,30 @@ pub(crate) fn box_means(
                 g.rows_mut(),
                 |v| v,
             );
+            g
+        })
+        .collect()
+}
+
+/// [`box_means`] of the square roots of the interiors of `values` (padded alike): at κ = 1
+/// z is √ of the values bit for bit, so this is the box means of z without z's planes.
+pub(crate) fn box_means_of_roots(values: &[Padded], r: usize, pad: usize) -> Vec<Padded> {
+    let Some(first) = values.first() else {
+        return Vec::new();
+    };
+    let (width, height) = (first.width, first.height);
+    let mut tmp = vec![0f32; width * height];
+    values
+        .iter()
+        .map(|plane| {
+            tmp.par_chunks_mut(width)
+                .zip(plane.rows().into_par_iter())
+                .for_each(|(row, src)| {
+                    let z: Vec<f32> = src.iter().map(|v| v.sqrt()).collect();
+                    box_row(&z, r, Edges::Repeat, row);
+                });
+            let mut g = Padded::zeros(width, height, pad);
+            box_columns(&tmp, width, height, r, Edges::Repeat, g.rows_mut(), |v| v);
             g
         })
         .collect()
@@ -390,6 +432,19 @@ mod tests {
                         assert!(
                             (f64::from(a) - b).abs() < 1e-5 * b.abs().max(1.0),
                             "{w}×{h} r {r} sample {k}: {a} against {b}"
+                        );
+                    }
+                    // of the square roots of padded values, the same bits as of z = √v
+                    if edges == Edges::Repeat {
+                        let z: Vec<f32> = p.iter().map(|v| v.sqrt()).collect();
+                        let values = [Padded::map(&p, w, h, 2, |v| v)];
+                        let of_z = box_means(&[z], w, h, r, 2);
+                        let of_roots = box_means_of_roots(&values, r, 2);
+                        let bits = |v: &[f32]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(
+                            bits(&of_roots[0].data),
+                            bits(&of_z[0].data),
+                            "{w}×{h} r {r}"
                         );
                     }
                     // over the plane itself, the same bits

@@ -100,25 +100,37 @@ pub(crate) fn run<F: Fn(f32) -> f32 + Sync>(
 /// is) rather than into planes of their own, which the caller then does not hold: the
 /// rows are filtered [`CHUNK_ROWS`] at a time, and a chunk's results are written over the
 /// guide only once the next chunk, the last to read those rows of it, is done. The same
-/// bits as [`run`]. The sharp result and the noisy mask, if wanted, go to `sharp` and
-/// `noisy` as in [`Outputs`].
+/// bits as [`run`]. With `chunks`, the pass also makes its sharp result, and each chunk's
+/// results and sharp results go to it before they are written ([`Chunks`]).
 pub(crate) fn run_over_guide<F: Fn(f32) -> f32 + Sync>(
     input: &PassInput,
     guide: &mut [Padded],
     windows: (usize, usize),
     p: &Params,
-    (sharp, noisy): (Option<PlaneRows>, Option<&mut [u8]>),
+    chunks: Option<&mut dyn Chunks>,
     finish: F,
 ) -> Result<()> {
     let n = guide.len();
-    dispatch(
-        input,
-        n,
-        p,
-        Target::Guide(guide, sharp, noisy),
-        windows,
-        finish,
-    )
+    dispatch(input, n, p, Target::Guide(guide, chunks), windows, finish)
+}
+
+/// What a pass over its guide ([`run_over_guide`]) does with each chunk of its results:
+/// the rows of a chunk are given to [`Chunks::filtered`] when they are filtered, and to
+/// [`Chunks::finish`], which may change the results, just before they are written, by
+/// then with the next chunk filtered too. Each call has a chunk's first row `y0`, its
+/// number of rows, and per plane its results and sharp results, rows of the image's width
+/// from `y0` (the buffers may be longer).
+pub(crate) trait Chunks {
+    fn filtered(&mut self, y0: usize, rows: usize, results: &[Vec<f32>], sharp: &[Vec<f32>]);
+    fn finish(&mut self, y0: usize, rows: usize, results: &mut [Vec<f32>], sharp: &[Vec<f32>]);
+}
+
+/// [`Chunks`] that leave the results as they are.
+struct Unchanged;
+
+impl Chunks for Unchanged {
+    fn filtered(&mut self, _: usize, _: usize, _: &[Vec<f32>], _: &[Vec<f32>]) {}
+    fn finish(&mut self, _: usize, _: usize, _: &mut [Vec<f32>], _: &[Vec<f32>]) {}
 }
 
 /// [`run`] whose results are written over the interior of its `values` (padded) rather
@@ -153,12 +165,9 @@ const CHUNK_ROWS: usize = 64;
 enum Target<'g, 'o> {
     /// The guide read, the results into planes of their own.
     Planes(&'g [Padded], Outputs<'o>),
-    /// The results over the guide; the sharp result's rows and the noisy mask.
-    Guide(
-        &'g mut [Padded],
-        Option<PlaneRows<'o>>,
-        Option<&'o mut [u8]>,
-    ),
+    /// The results over the guide, each chunk through the [`Chunks`] if any (and with a
+    /// sharp result for them).
+    Guide(&'g mut [Padded], Option<&'o mut dyn Chunks>),
     /// The guide read, the results over the values (read from here, not from the
     /// input); the noisy mask.
     Values(&'g [Padded], &'g mut [Padded], Option<&'o mut [u8]>),
@@ -278,9 +287,6 @@ fn pass_planes<'a, const N: usize, const M: usize>(
     }
 }
 
-/// Per plane, its rows.
-pub(crate) type PlaneRows<'a> = Vec<Vec<&'a mut [f32]>>;
-
 /// One row of the sharp result's planes, if there is one, and of the noisy mask, if there
 /// is one.
 type SideRow<'a, const N: usize> = (Option<[&'a mut [f32]; N]>, Option<&'a mut [u8]>);
@@ -350,32 +356,28 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
                     filter_row_on(isa, &planes, y, &mut orow, srow.as_mut(), noisy, &finish);
                 });
         }
-        Target::Guide(guide, sharp, noisy) => {
+        Target::Guide(guide, chunks) => {
             debug_assert!(
-                M == 0 || sharp.is_none(),
+                M == 0 || chunks.is_none(),
                 "a sharp result only without features"
             );
-            let has_sharp = sharp.is_some();
-            let sharp_rows: Option<Rows> =
-                sharp.map(|s| s.into_iter().map(Vec::into_iter).collect());
+            let sharp = chunks.is_some();
             let read = |guide: &[Padded], y: usize, rows: &mut [OutputRow<N>]| {
-                let planes = pass_planes::<N, M>(input, guide, input.values, windows, p, has_sharp);
+                let planes = pass_planes::<N, M>(input, guide, input.values, windows, p, sharp);
                 filter_rows(isa, &planes, y, rows, &finish);
             };
-            over(
-                guide,
-                (width, height),
-                max_window / 2,
-                (sharp_rows, noisy),
-                read,
-            );
+            let mut unchanged = Unchanged;
+            let chunks = chunks.unwrap_or(&mut unchanged);
+            let geometry = ((width, height), max_window / 2, sharp);
+            over(guide, geometry, None, chunks, read);
         }
         Target::Values(guide, values, noisy) => {
             let read = |values: &[Padded], y: usize, rows: &mut [OutputRow<N>]| {
                 let planes = pass_planes::<N, M>(input, guide, values, windows, p, false);
                 filter_rows(isa, &planes, y, rows, &finish);
             };
-            over(values, (width, height), max_window / 2, (None, noisy), read);
+            let geometry = ((width, height), max_window / 2, false);
+            over(values, geometry, noisy, &mut Unchanged, read);
         }
     }
 }
@@ -396,54 +398,78 @@ fn filter_rows<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
         });
 }
 
+/// A chunk's rows of results and, if the pass makes them, sharp results, per plane.
+struct Staged {
+    results: Vec<Vec<f32>>,
+    sharp: Vec<Vec<f32>>,
+}
+
 /// Filters the rows of an image `width × height` [`CHUNK_ROWS`] at a time (at least
-/// `radius`, the farthest row a pixel's result reads) with `read`, which takes the
-/// `planes` it writes over, a chunk's first row and its output rows: each chunk's
-/// results are written over the interior of `planes` once the next chunk, the last to
-/// read those rows, is done. The sharp result's rows and the noisy mask, if any, are
-/// handed out to the chunks in order.
-fn over<'o, const N: usize>(
+/// `radius`, the farthest row a pixel's result reads), with the sharp result if `sharp`,
+/// by `read`, which takes the `planes` it writes over, a chunk's first row and its output
+/// rows: each chunk's results go through `chunks` ([`Chunks`]) and are written over the
+/// interior of `planes` once the next chunk, the last to read those rows, is done. The
+/// noisy mask's rows, if any, are handed out to the chunks in order.
+fn over<const N: usize>(
     planes: &mut [Padded],
-    (width, height): (usize, usize),
-    radius: usize,
-    (mut sharp_rows, noisy): (Option<Rows<'o>>, Option<&'o mut [u8]>),
+    ((width, height), radius, sharp): ((usize, usize), usize, bool),
+    noisy: Option<&mut [u8]>,
+    chunks: &mut dyn Chunks,
     read: impl Fn(&[Padded], usize, &mut [OutputRow<N>]),
 ) {
     let mut noisy_rows = noisy.map(|m| m.chunks_exact_mut(width));
     let chunk = CHUNK_ROWS.max(radius).max(1);
-    // the chunk done last, not yet written: its first row and its rows per plane
-    let mut pending: Option<(usize, Vec<Vec<f32>>)> = None;
-    let mut spare: Option<Vec<Vec<f32>>> = None;
+    let new = || Staged {
+        results: vec![vec![0f32; chunk * width]; N],
+        sharp: if sharp {
+            vec![vec![0f32; chunk * width]; N]
+        } else {
+            Vec::new()
+        },
+    };
+    // the chunk done last, not yet written: its first row, its number of rows and its rows
+    let mut pending: Option<(usize, usize, Staged)> = None;
+    let mut spare: Option<Staged> = None;
     for y0 in (0..height).step_by(chunk) {
-        let y1 = (y0 + chunk).min(height);
-        let mut staged = spare
-            .take()
-            .unwrap_or_else(|| vec![vec![0f32; chunk * width]; N]);
+        let n = (y0 + chunk).min(height) - y0;
+        let mut staged = spare.take().unwrap_or_else(new);
         {
-            let mut staged_rows: Rows = staged
-                .iter_mut()
-                .map(|s| s.chunks_exact_mut(width).collect::<Vec<_>>().into_iter())
-                .collect();
-            let mut rows: Vec<OutputRow<N>> = next_rows(&mut sharp_rows, &mut noisy_rows, y1 - y0)
-                .into_iter()
-                .map(|(sharp, noisy)| {
-                    let out =
-                        std::array::from_fn(|c| staged_rows[c].next().expect("a chunk's rows"));
-                    (out, sharp, noisy)
+            let mut out = rows_of(&mut staged.results, width);
+            let mut sharp_out = sharp.then(|| rows_of(&mut staged.sharp, width));
+            let mut rows: Vec<OutputRow<N>> = (0..n)
+                .map(|_| {
+                    (
+                        std::array::from_fn(|c| out[c].next().expect("a chunk's rows")),
+                        sharp_out
+                            .as_mut()
+                            .map(|s| std::array::from_fn(|c| s[c].next().expect("a chunk's rows"))),
+                        noisy_rows.as_mut().and_then(Iterator::next),
+                    )
                 })
                 .collect();
             read(planes, y0, &mut rows);
         }
+        chunks.filtered(y0, n, &staged.results, &staged.sharp);
         // the chunk before this one is read by no chunk after it
-        if let Some((p0, rows)) = pending.take() {
-            write_rows(planes, p0, &rows, chunk);
-            spare = Some(rows);
+        if let Some((p0, pn, mut done)) = pending.take() {
+            chunks.finish(p0, pn, &mut done.results, &done.sharp);
+            write_rows(planes, p0, &done.results, pn);
+            spare = Some(done);
         }
-        pending = Some((y0, staged));
+        pending = Some((y0, n, staged));
     }
-    if let Some((p0, rows)) = pending {
-        write_rows(planes, p0, &rows, chunk);
+    if let Some((p0, pn, mut done)) = pending {
+        chunks.finish(p0, pn, &mut done.results, &done.sharp);
+        write_rows(planes, p0, &done.results, pn);
     }
+}
+
+/// Per plane of `planes`, an iterator over its rows `width` long.
+fn rows_of(planes: &mut [Vec<f32>], width: usize) -> Rows<'_> {
+    planes
+        .iter_mut()
+        .map(|s| s.chunks_exact_mut(width).collect::<Vec<_>>().into_iter())
+        .collect()
 }
 
 /// Writes `rows` (per plane, up to `count` rows of the planes' width, from row `y0`) over

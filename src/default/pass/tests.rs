@@ -226,6 +226,22 @@ enum Into {
     Values,
 }
 
+/// [`Chunks`] that copy each chunk's sharp results into whole planes.
+struct Collect {
+    sharp: Vec<Vec<f32>>,
+    width: usize,
+}
+
+impl Chunks for Collect {
+    fn filtered(&mut self, y0: usize, rows: usize, _: &[Vec<f32>], sharp: &[Vec<f32>]) {
+        let w = self.width;
+        for (plane, s) in self.sharp.iter_mut().zip(sharp) {
+            plane[y0 * w..(y0 + rows) * w].copy_from_slice(&s[..rows * w]);
+        }
+    }
+    fn finish(&mut self, _: usize, _: usize, _: &mut [Vec<f32>], _: &[Vec<f32>]) {}
+}
+
 /// [`run_pass`] with the centres' z planes `z` (none: √ of their values), the results
 /// written `into`. Written over a plane, the results are taken from its interior, and its
 /// border must be as it was.
@@ -304,6 +320,12 @@ fn run_pass_with(
         width,
         height,
     };
+    // over the guide, the sharp result comes by chunks
+    let mut collect = Collect {
+        sharp: vec![vec![0f32; width * height]; 3],
+        width,
+    };
+    let chunks: Option<&mut dyn Chunks> = features.is_empty().then_some(&mut collect as _);
     let target = match into {
         Into::Planes => Target::Planes(
             &guide,
@@ -316,10 +338,13 @@ fn run_pass_with(
                 noisy: Some(&mut noisy),
             },
         ),
-        Into::Guide => Target::Guide(&mut guide, sharp_rows, Some(&mut noisy)),
+        Into::Guide => Target::Guide(&mut guide, chunks),
         Into::Values => Target::Values(&guide, &mut own_values, Some(&mut noisy)),
     };
     go(isa, &input, target, window, max_window, p, |v| v);
+    if into == Into::Guide && features.is_empty() {
+        sharp = collect.sharp;
+    }
     let written = match into {
         Into::Planes => None,
         Into::Guide => Some((guide, guide_before)),
@@ -519,8 +544,11 @@ fn passes_over_their_guide_or_their_values_give_the_same_bits() {
                     let what = format!("{isa:?}, seed {seed}, {m} features, over the {into:?}");
                     let d = first(bits(&got.0), bits(&base.0));
                     assert_eq!(d, None, "{what}: the results differ from sample {d:?}");
-                    let d = got.1.iter().zip(&base.1).position(|(a, b)| a != b);
-                    assert_eq!(d, None, "{what}: the noisy masks differ from pixel {d:?}");
+                    // (a pass over its guide, the first, makes no noisy mask)
+                    if into == Into::Values {
+                        let d = got.1.iter().zip(&base.1).position(|(a, b)| a != b);
+                        assert_eq!(d, None, "{what}: the noisy masks differ from pixel {d:?}");
+                    }
                     // (a pass over its values, the second, makes no sharp result)
                     if into == Into::Guide {
                         let d = first(bits(&got.2), bits(&base.2));
