@@ -237,10 +237,10 @@ fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
 /// Memory a frame takes besides its decoded file, in float planes per beauty channel
 /// (colour and alpha), by method: the filters' working planes and the output. Chosen from
 /// the peak RSS of whole runs (README, Guarantees): on a 4096x4096 float RGB frame the
-/// default preset peaks at 0.81 GB against an estimate of 1.51 GB (at its peak, with the
-/// input's planes freed, it holds per channel the values, the guide and the sharp result,
-/// bordered, and the noise level's, the texture's and its scratch's shares: about 3.6
-/// planes), the paper preset and the bilateral filter at 0.58 and 1.01 GB against 1.51 GB.
+/// default preset peaks at 0.63 GB against an estimate of 1.51 GB (it holds about three
+/// planes a channel at any moment, docs/algorithm.md 3.7; a fourth covers their borders
+/// and a band's halo), the paper preset and the bilateral filter at 0.58 and 1.01 GB
+/// against 1.51 GB.
 fn working_planes(method: &Method) -> u64 {
     match method {
         Method::Awam(p) if p.preset == crate::Preset::Default => 4,

@@ -204,6 +204,9 @@ impl Chunks for Detail<'_> {
     }
 }
 
+// the next chunk must hold every row a chunk's 7×7 means read below it
+const _: () = assert!(super::pass::CHUNK_ROWS >= DETAIL_RADIUS);
+
 /// How far towards the sharp estimate a pixel with the measure `q` moves.
 #[inline(always)]
 fn share(q: f32) -> f32 {
@@ -233,21 +236,30 @@ mod tests {
             .collect()
     }
 
+    /// A guide, a sharp estimate and noise levels that put q on both sides of the ramp
+    /// and on it, from `seed`.
+    fn inputs(width: usize, height: usize, seed: u64) -> [Vec<Vec<f32>>; 3] {
+        let inv = planes(width, height, 1, seed + 2)[0]
+            .iter()
+            .map(|v| 0.2 + 2.0 * v.min(1.0))
+            .collect();
+        [
+            planes(width, height, 3, seed),
+            planes(width, height, 3, seed + 1),
+            vec![inv],
+        ]
+    }
+
     /// The slow twin: each pixel on its own, in f64.
     #[test]
     fn keep_detail_matches_slow_twin() {
         let (width, height) = (19, 13);
-        let g = planes(width, height, 3, 21);
-        let s = planes(width, height, 3, 22);
-        // noise levels that put q on both sides of the ramp and on it
-        let inv: Vec<f32> = planes(width, height, 1, 23)[0]
-            .iter()
-            .map(|v| 0.2 + 2.0 * v.min(1.0))
-            .collect();
+        let [g, s, inv] = inputs(width, height, 21);
+        let inv = &inv[0];
         let sigma_i = 2.1f32;
         let mut guide = padded(&g, width, height);
         let sp = padded(&s, width, height);
-        let measured = texture(&guide, &sp, &inv, sigma_i);
+        let measured = texture(&guide, &sp, inv, sigma_i);
         keep_detail(&mut guide, &sp, &measured);
         let (mut low, mut high, mut between) = (0, 0, 0);
         for y in 0..height {
@@ -298,22 +310,18 @@ mod tests {
     #[test]
     fn detail_by_chunks_is_the_whole_planes_twin_bit_for_bit() {
         for (width, height) in [(19, 13), (7, 40), (5, 3), (1, 9)] {
-            let g = planes(width, height, 3, 31);
-            let s = planes(width, height, 3, 32);
-            let inv: Vec<f32> = planes(width, height, 1, 33)[0]
-                .iter()
-                .map(|v| 0.2 + 2.0 * v.min(1.0))
-                .collect();
+            let [g, s, inv] = inputs(width, height, 31);
+            let inv = &inv[0];
             let sigma_i = 2.1f32;
             let mut guide = padded(&g, width, height);
             let sp = padded(&s, width, height);
-            let want_q = texture(&guide, &sp, &inv, sigma_i);
+            let want_q = texture(&guide, &sp, inv, sigma_i);
             keep_detail(&mut guide, &sp, &want_q);
             let bits = |v: &[f32]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             // chunks of one row up to more than the frame; at least the 7×7 means' radius
             // in the preset, so the ones below it only check the order of the calls
             for chunk in [DETAIL_RADIUS, 4, 5, 64] {
-                let mut detail = Detail::new(&inv, sigma_i, width, height);
+                let mut detail = Detail::new(inv, sigma_i, width, height);
                 let rows = |planes: &[Vec<f32>], y0: usize, n: usize| -> Vec<Vec<f32>> {
                     planes
                         .iter()

@@ -199,6 +199,31 @@ struct Case {
     window: (usize, usize),
 }
 
+/// A case of `size` and `window` with planes from `seed`: three colour channels (z the
+/// values' square roots), `m` feature planes, no regression and no other frames.
+fn random_case(seed: u64, size: (usize, usize), window: (usize, usize), m: usize) -> Case {
+    let (width, height) = size;
+    let values = planes(width, height, 3, seed);
+    Case {
+        z: values
+            .iter()
+            .map(|v| v.iter().map(|v| v.sqrt()).collect())
+            .collect(),
+        values,
+        guide: planes(width, height, 3, seed + 100),
+        inv_sigma: planes(width, height, 1, seed + 200)[0]
+            .iter()
+            .map(|v| 1.0 + 4.0 * v.min(1.0))
+            .collect(),
+        features: planes(width, height, m, seed + 300),
+        regression: None,
+        target: Vec::new(),
+        others: Vec::new(),
+        size,
+        window,
+    }
+}
+
 /// A neighbouring frame's planes, unpadded, and how many frames away it is.
 struct OtherCase {
     values: Vec<Vec<f32>>,
@@ -395,7 +420,6 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
         for (frames, (m, regression, targeted)) in
             [0, 2].into_iter().flat_map(|f| cases.map(|c| (f, c)))
         {
-            let values = planes(width, height, 3, seed);
             let others = (1..=frames)
                 .map(|k| OtherCase {
                     values: planes(width, height, 3, seed + 400 + k as u64),
@@ -412,17 +436,6 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                 })
                 .collect();
             let case = Case {
-                z: values
-                    .iter()
-                    .map(|v| v.iter().map(|v| v.sqrt()).collect())
-                    .collect(),
-                values,
-                guide: planes(width, height, 3, seed + 100),
-                inv_sigma: planes(width, height, 1, seed + 200)[0]
-                    .iter()
-                    .map(|v| 1.0 + 4.0 * v.min(1.0))
-                    .collect(),
-                features: planes(width, height, m, seed + 300),
                 regression,
                 target: if targeted {
                     planes(width, height, 3, seed + 800)
@@ -430,8 +443,7 @@ fn pass_matches_slow_twin_on_every_instruction_set() {
                     Vec::new()
                 },
                 others,
-                size,
-                window,
+                ..random_case(seed, size, window, m)
             };
             let (want, centre, want_sharp) = pass_reference(&case, &p);
             let base = run_pass(Isa::Base, &case, &p);
@@ -506,30 +518,14 @@ fn passes_over_their_guide_or_their_values_give_the_same_bits() {
         (14, (6, 65), (3, 5)),
         (15, (7, 1), (3, 9)),
     ] {
-        let (width, height) = size;
         let regression = Some(Regression {
             ridge: 0.05,
             blend: 0.4,
         });
         for (m, regression) in [(0, None), (3, regression), (6, None)] {
-            let values = planes(width, height, 3, seed);
             let case = Case {
-                z: values
-                    .iter()
-                    .map(|v| v.iter().map(|v| v.sqrt()).collect())
-                    .collect(),
-                values,
-                guide: planes(width, height, 3, seed + 100),
-                inv_sigma: planes(width, height, 1, seed + 200)[0]
-                    .iter()
-                    .map(|v| 1.0 + 4.0 * v.min(1.0))
-                    .collect(),
-                features: planes(width, height, m, seed + 300),
                 regression,
-                target: Vec::new(),
-                others: Vec::new(),
-                size,
-                window,
+                ..random_case(seed, size, window, m)
             };
             let p = Params::DEFAULT;
             for isa in Isa::all() {
