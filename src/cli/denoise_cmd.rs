@@ -235,18 +235,13 @@ fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
 }
 
 /// Memory a frame takes besides its decoded file, in float planes per beauty channel
-/// (colour and alpha), by method: the filters' working planes and the output. Chosen from
-/// the peak RSS of whole runs (README, Guarantees): on a 4096x4096 float RGB frame the
-/// default preset peaks at 0.63 GB against an estimate of 1.51 GB (it holds about three
-/// planes a channel at any moment, docs/algorithm.md 3.7; a fourth covers their borders
-/// and a band's halo), the paper preset and the bilateral filter at 0.58 and 1.01 GB
-/// against 1.51 GB.
-fn working_planes(method: &Method) -> u64 {
-    match method {
-        Method::Awam(p) if p.preset == crate::Preset::Default => 4,
-        _ => 4,
-    }
-}
+/// (colour and alpha), for every method: the filters' working planes and the output.
+/// Chosen from the peak RSS of whole runs (README, Guarantees): on a 4096x4096 float RGB
+/// frame the default preset peaks at 0.64 GB against an estimate of 1.51 GB (it holds
+/// about three planes a channel at any moment, docs/algorithm.md 3.7; a fourth covers
+/// their borders and a band's halo), the paper preset and the bilateral filter at 0.58
+/// and 1.01 GB against 1.51 GB.
+const WORKING_PLANES: u64 = 4;
 
 /// Whether `method` uses render passes: the default preset only.
 fn uses_passes(method: &Method) -> bool {
@@ -298,7 +293,7 @@ fn frame_need(
         0
     };
     // per pixel: the working planes, the passes', and the two masks
-    let per_pixel = (4 * planes * working_planes(method))
+    let per_pixel = (4 * planes * WORKING_PLANES)
         .saturating_add(4 * pass_planes)
         .saturating_add(2);
     let fixed = fp.decoded_bytes.saturating_add(PROGRAM_BYTES);
@@ -328,9 +323,9 @@ fn frame_need(
         .saturating_add(PROGRAM_BYTES)
         .saturating_add(pixels.saturating_mul(frame_wide));
     // a band's rows also come as a copy of the input's and go as the band's own result (a
-    // float plane per channel each), and one plane per channel more than `working_planes`
+    // float plane per channel each), and one plane per channel more than `WORKING_PLANES`
     // covers the working planes' borders, the halo's share of them and the allocator's
-    // (measured: 7680x4320 RGB, 47 bytes a pixel at the whole frame's peak, everything
+    // (measured: 7680x4320 RGB, 38 bytes a pixel at the whole frame's peak, everything
     // included)
     let per_row = width
         .saturating_mul(per_pixel.saturating_add(12 * planes))
