@@ -776,36 +776,13 @@ fn second_pass(
     let wide = centre.features.wide(nc).is_some();
     // straight to the input's values when nothing follows the pass
     let direct = !wide && given.is_none() && !non_local;
-    let finish = |u: f32| {
-        if direct {
-            space.to_output(u)
-        } else {
-            space.to_linear(u)
-        }
-    };
-    let noisy = Some(&mut noisy_mask[..]);
-    let mut out: Vec<Vec<f32>> = match &mut values {
-        // a frame given to the pass takes its results in its values' planes
-        Some(values) => {
-            pass::run_over_values(&second_pass, guide, values, windows, p, noisy, finish)?;
-            std::mem::take(values)
-                .into_par_iter()
-                .map(Padded::into_unpadded)
-                .collect()
-        }
-        None => {
-            let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; nc];
-            let outputs = Outputs {
-                planes: out
-                    .iter_mut()
-                    .map(|o| o.chunks_exact_mut(w).collect())
-                    .collect(),
-                sharp: None,
-                noisy,
-            };
-            pass::run(&second_pass, guide, windows, p, outputs, finish)?;
-            out
-        }
+    let noisy = &mut noisy_mask[..];
+    let mut out = if direct {
+        let finish = |u: f32| space.to_output(u);
+        second_pass_into(&second_pass, guide, &mut values, windows, p, noisy, finish)?
+    } else {
+        let finish = |u: f32| space.to_linear(u);
+        second_pass_into(&second_pass, guide, &mut values, windows, p, noisy, finish)?
     };
     drop(merged);
     centre.release();
@@ -837,6 +814,42 @@ fn second_pass(
     denoised.summary.albedo_clamped = centre.features.albedo_clamped;
     denoised.summary.neighbour_frames = other_inputs.len();
     Ok(denoised)
+}
+
+/// The second pass's results, `finish` of each: over the `values` of a frame given to the
+/// pass (taken out of them), or into planes of their own for a lent frame (`None`).
+fn second_pass_into<F: Fn(f32) -> f32 + Sync>(
+    input: &PassInput,
+    guide: &[Padded],
+    values: &mut Option<Vec<Padded>>,
+    windows: (usize, usize),
+    p: &Params,
+    noisy: &mut [u8],
+    finish: F,
+) -> Result<Vec<Vec<f32>>> {
+    let (w, h) = (input.width, input.height);
+    match values {
+        Some(values) => {
+            pass::run_over_values(input, guide, values, windows, p, Some(noisy), finish)?;
+            Ok(std::mem::take(values)
+                .into_par_iter()
+                .map(Padded::into_unpadded)
+                .collect())
+        }
+        None => {
+            let mut out: Vec<Vec<f32>> = vec![vec![0f32; w * h]; guide.len()];
+            let outputs = Outputs {
+                planes: out
+                    .iter_mut()
+                    .map(|o| o.chunks_exact_mut(w).collect())
+                    .collect(),
+                sharp: None,
+                noisy: Some(noisy),
+            };
+            pass::run(input, guide, windows, p, outputs, finish)?;
+            Ok(out)
+        }
+    }
 }
 
 /// Adds to each linear working value of `out` what `given` gives it

@@ -287,28 +287,26 @@ fn pass_planes<'a, const N: usize, const M: usize>(
     }
 }
 
-/// One row of the sharp result's planes, if there is one, and of the noisy mask, if there
-/// is one.
-type SideRow<'a, const N: usize> = (Option<[&'a mut [f32]; N]>, Option<&'a mut [u8]>);
-
 /// Per plane, an iterator over its rows.
 type Rows<'a> = Vec<std::vec::IntoIter<&'a mut [f32]>>;
 
-/// The next `count` rows of the sharp result's planes (if any) and of the noisy mask (if
-/// any), row by row.
-fn next_rows<'a, const N: usize>(
-    sharp: &mut Option<Rows<'a>>,
-    noisy: &mut Option<std::slice::ChunksExactMut<'a, u8>>,
+/// The next `count` rows of the output planes, of the sharp result's planes (if any) and
+/// of the noisy mask (if any), row by row.
+fn output_rows<'a, 'n: 'a, const N: usize>(
+    planes: &mut Rows<'a>,
+    mut sharp: Option<&mut Rows<'a>>,
+    mut noisy: Option<&mut std::slice::ChunksExactMut<'n, u8>>,
     count: usize,
-) -> Vec<SideRow<'a, N>> {
+) -> Vec<OutputRow<'a, N>> {
+    let next = |rows: &mut Rows<'a>| -> [&'a mut [f32]; N] {
+        std::array::from_fn(|c| rows[c].next().expect("one row per plane"))
+    };
     (0..count)
         .map(|_| {
-            (
-                sharp
-                    .as_mut()
-                    .map(|s| std::array::from_fn(|c| s[c].next().expect("one row per plane"))),
-                noisy.as_mut().and_then(Iterator::next),
-            )
+            let orow = next(planes);
+            let srow = sharp.as_deref_mut().map(next);
+            let noisy = noisy.as_deref_mut().and_then(Iterator::next);
+            (orow, srow, noisy)
         })
         .collect()
 }
@@ -333,28 +331,18 @@ fn pass_n<const N: usize, const M: usize, F: Fn(f32) -> f32 + Sync>(
             );
             let sharp = out.sharp.is_some();
             let planes = pass_planes::<N, M>(input, guide, input.values, windows, p, sharp);
-            // One entry per row: that row of every output plane, of the sharp result's and
-            // of the noisy mask.
             let mut planes_rows: Rows = out.planes.into_iter().map(Vec::into_iter).collect();
             let mut sharp_rows: Option<Rows> = out
                 .sharp
                 .map(|s| s.into_iter().map(Vec::into_iter).collect());
             let mut noisy_rows = out.noisy.map(|m| m.chunks_exact_mut(width));
-            let rows: Vec<OutputRow<N>> = next_rows(&mut sharp_rows, &mut noisy_rows, height)
-                .into_iter()
-                .map(|(sharp, noisy)| {
-                    (
-                        std::array::from_fn(|c| planes_rows[c].next().expect("one row per plane")),
-                        sharp,
-                        noisy,
-                    )
-                })
-                .collect();
-            rows.into_par_iter()
-                .enumerate()
-                .for_each(|(y, (mut orow, mut srow, noisy))| {
-                    filter_row_on(isa, &planes, y, &mut orow, srow.as_mut(), noisy, &finish);
-                });
+            let mut rows: Vec<OutputRow<N>> = output_rows(
+                &mut planes_rows,
+                sharp_rows.as_mut(),
+                noisy_rows.as_mut(),
+                height,
+            );
+            filter_rows(isa, &planes, 0, &mut rows, &finish);
         }
         Target::Guide(guide, chunks) => {
             debug_assert!(
@@ -436,17 +424,8 @@ fn over<const N: usize>(
         {
             let mut out = rows_of(&mut staged.results, width);
             let mut sharp_out = sharp.then(|| rows_of(&mut staged.sharp, width));
-            let mut rows: Vec<OutputRow<N>> = (0..n)
-                .map(|_| {
-                    (
-                        std::array::from_fn(|c| out[c].next().expect("a chunk's rows")),
-                        sharp_out
-                            .as_mut()
-                            .map(|s| std::array::from_fn(|c| s[c].next().expect("a chunk's rows"))),
-                        noisy_rows.as_mut().and_then(Iterator::next),
-                    )
-                })
-                .collect();
+            let mut rows: Vec<OutputRow<N>> =
+                output_rows(&mut out, sharp_out.as_mut(), noisy_rows.as_mut(), n);
             read(planes, y0, &mut rows);
         }
         chunks.filtered(y0, n, &staged.results, &staged.sharp);
