@@ -91,24 +91,55 @@ pub(crate) fn halo(p: &Params) -> usize {
     }
 }
 
+/// The frame a band filter reads its bands from: lent, or given to it, whose colour planes
+/// then take the result in their rows once no later band reads them.
+pub(crate) enum Frame<'a> {
+    Lent(&'a Image),
+    Given(Image),
+}
+
+impl Frame<'_> {
+    pub(crate) fn image(&self) -> &Image {
+        match self {
+            Frame::Lent(image) => image,
+            Frame::Given(image) => image,
+        }
+    }
+}
+
 /// The frame `input` filtered band by band: `filter` takes each band (its held rows of
-/// the input and of `guides`) and gives back its result, whose own rows are put together.
+/// the input and of `guides`) and gives back its result, whose own rows are put together:
+/// in planes of their own for a lent frame, and for a given one in its own colour planes,
+/// each band's rows once the next band, the last to read them when bands are at least
+/// as tall as their halo, is filtered (a band's rows wait for as many bands as read them).
 /// The masks are put together likewise, and the summary counted on the whole frame: the
 /// hygiene counts of `input` and `albedo_clamped`.
 pub(crate) fn assemble(
-    input: &Image,
+    mut input: Frame,
     guides: &Guides,
     bands: &[Band],
     albedo_clamped: usize,
     mut filter: impl FnMut(&Image, &Guides) -> Result<Denoised>,
 ) -> Result<Denoised> {
-    let w = input.width;
-    let n = input.pixels();
-    let mut color = vec![vec![0f32; n]; input.color.len()];
+    let (w, n, nc) = {
+        let image = input.image();
+        (image.width, image.pixels(), image.color.len())
+    };
+    let mut counts = Counts::default();
+    for plane in &input.image().color {
+        counts += crate::sanitize::count(plane);
+    }
+    let mut color = match input {
+        Frame::Lent(_) => vec![vec![0f32; n]; nc],
+        Frame::Given(_) => Vec::new(),
+    };
     let mut noisy = vec![0u8; n];
     let mut fireflies = vec![0u8; n];
-    for band in bands {
-        let image = cut_image(input, &band.held);
+    // the own rows of bands filtered but not yet written over a given frame: their first
+    // row and, per plane, those rows
+    let mut pending: std::collections::VecDeque<(Range<usize>, Vec<Vec<f32>>)> = Default::default();
+    for (k, band) in bands.iter().enumerate() {
+        let image = cut_image(input.image(), &band.held);
         let band_guides = cut_guides(guides, w, &band.held);
         let out = filter(&image, &band_guides)?;
         drop(image);
@@ -117,22 +148,38 @@ pub(crate) fn assemble(
             own.start * w..own.end * w,
             band.rows.start * w..band.rows.end * w,
         );
-        if out.image.color.len() != color.len() {
+        if out.image.color.len() != nc {
             return Err(Error::Mismatch(
                 "a band came back with another number of colour planes".into(),
             ));
         }
-        for (dst, src) in color.iter_mut().zip(&out.image.color) {
-            dst[to.clone()].copy_from_slice(&src[from.clone()]);
-        }
         noisy[to.clone()].copy_from_slice(&out.noisy_mask[from.clone()]);
-        fireflies[to].copy_from_slice(&out.firefly_mask[from]);
+        fireflies[to.clone()].copy_from_slice(&out.firefly_mask[from.clone()]);
+        match &mut input {
+            Frame::Lent(_) => {
+                for (dst, src) in color.iter_mut().zip(&out.image.color) {
+                    dst[to.clone()].copy_from_slice(&src[from.clone()]);
+                }
+            }
+            Frame::Given(image) => {
+                let rows = out.image.color.iter().map(|p| p[from.clone()].to_vec());
+                pending.push_back((band.rows.clone(), rows.collect()));
+                // rows above the next band's are read by no band after this one
+                let read_from = bands.get(k + 1).map_or(usize::MAX, |b| b.held.start);
+                while pending.front().is_some_and(|(r, _)| r.end <= read_from) {
+                    let (rows, planes) = pending.pop_front().expect("a pending band");
+                    for (dst, src) in image.color.iter_mut().zip(planes) {
+                        dst[rows.start * w..rows.end * w].copy_from_slice(&src);
+                    }
+                }
+            }
+        }
     }
-    let mut counts = Counts::default();
-    for plane in &input.color {
-        counts += crate::sanitize::count(plane);
+    if let Frame::Given(image) = &mut input {
+        debug_assert!(pending.is_empty(), "every band written");
+        color = std::mem::take(&mut image.color);
     }
-    let mut out = Denoised::new(input, color, noisy, fireflies, counts);
+    let mut out = Denoised::new(input.image(), color, noisy, fireflies, counts);
     out.summary.albedo_clamped = albedo_clamped;
     Ok(out)
 }

@@ -110,19 +110,45 @@ pub fn denoise_in_bands(
     params: &Params,
     rows: usize,
 ) -> Result<Denoised> {
+    in_bands(bands::Frame::Lent(input), guides, params, rows)
+}
+
+/// [`denoise_in_bands`] of an `input` it may let go, with the same output: each band's
+/// result goes into the input's own colour planes once no later band reads those rows,
+/// so the frame's result takes no planes of its own (a frame less at the peak). For a
+/// caller that does not need the input after filtering it, as the command line.
+pub fn denoise_in_bands_owned(
+    input: Image,
+    guides: &Guides,
+    params: &Params,
+    rows: usize,
+) -> Result<Denoised> {
+    in_bands(bands::Frame::Given(input), guides, params, rows)
+}
+
+fn in_bands(
+    input: bands::Frame,
+    guides: &Guides,
+    params: &Params,
+    rows: usize,
+) -> Result<Denoised> {
+    let image = input.image();
     params.validate()?;
-    guides.check(input.width, input.height)?;
+    guides.check(image.width, image.height)?;
     if rows == 0 {
         return Err(Error::InvalidParameter(
             "a band needs at least one row".into(),
         ));
     }
-    if rows >= input.height {
-        return denoise_guided(input, guides, params);
+    if rows >= image.height {
+        return match input {
+            bands::Frame::Lent(image) => denoise_guided(image, guides, params),
+            bands::Frame::Given(image) => denoise_owned(image, guides, params),
+        };
     }
     match params.preset {
         Preset::Paper => {
-            let bands = bands::bands(input.height, rows, bands::halo(params));
+            let bands = bands::bands(image.height, rows, bands::halo(params));
             bands::assemble(input, &Guides::NONE, &bands, 0, |image, _| {
                 paper::run(image, params)
             })

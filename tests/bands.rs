@@ -3,7 +3,8 @@
 //! and EXR, bands from a single row to most of the frame, and a frame whose image-wide
 //! statistics (exposure, noise correlation, median noise level) a band alone would
 //! measure differently. And an image given to the filter (`awam::denoise_owned`, which
-//! frees its planes early) comes out as one lent to it.
+//! frees its planes early, and `awam::denoise_in_bands_owned`, which takes the result in
+//! them) comes out as one lent to it.
 
 mod common;
 
@@ -43,12 +44,16 @@ fn assert_same(got: &Denoised, want: &Denoised, what: &str) {
     );
 }
 
-/// Each band height of `rows` gives `img`'s whole-frame output under `p`.
+/// Each band height of `rows` gives `img`'s whole-frame output under `p`, the image lent
+/// to the filter or given to it (`awam::denoise_in_bands_owned`, which writes each band's
+/// rows over the input's once no later band reads them).
 fn check(img: &Image, guides: &Guides, p: &Params, rows: &[usize], what: &str) {
     let whole = awam::denoise_guided(img, guides, p).unwrap();
     for &r in rows {
         let banded = awam::denoise_in_bands(img, guides, p, r).unwrap();
         assert_same(&banded, &whole, &format!("{what}, bands of {r} rows"));
+        let given = awam::denoise_in_bands_owned(img.clone(), guides, p, r).unwrap();
+        assert_same(&given, &whole, &format!("{what}, given, bands of {r} rows"));
     }
 }
 

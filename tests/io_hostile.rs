@@ -166,7 +166,8 @@ fn an_all_zero_16k_half_exr_is_refused_under_a_memory_limit() {
     assert_eq!(meta.headers[0].layer_size, Vec2(16384, 16384));
     let fp = io::footprint(&p).unwrap();
     let px = 16384u64 * 16384;
-    assert!(fp.decoded_bytes >= px * 3 * (2 + 4 + 2), "{fp:?}");
+    // every channel as stored (half) and the beauty as floats
+    assert!(fp.decoded_bytes >= px * 3 * (2 + 4), "{fp:?}");
     let err = io::read_with(&p, &Limits::new(u64::MAX, fp.decoded_bytes - 1)).expect_err("refused");
     assert!(matches!(err, Error::NeedsMemory { .. }), "{err}");
 }

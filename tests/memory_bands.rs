@@ -62,7 +62,8 @@ fn a_frame_too_large_for_the_limit_is_filtered_in_bands_within_it() {
         "{probe}"
     );
 
-    let limit = 250u64 << 20;
+    // the whole frame's estimate is 229 MB: a limit below it bands the frame
+    let limit = 200u64 << 20;
     let out = d.path().join("o.exr");
     let run = awam(&[
         &"denoise",

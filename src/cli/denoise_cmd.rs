@@ -234,14 +234,22 @@ fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
     image(&job.output) && job.mask.iter().chain(job.firefly_mask.iter()).all(mask)
 }
 
-/// Memory a frame takes besides its decoded file, in float planes per beauty channel
-/// (colour and alpha), for every method: the filters' working planes and the output.
-/// Chosen from the peak RSS of whole runs (README, Guarantees): on a 4096x4096 float RGB
-/// frame the default preset peaks at 0.64 GB against an estimate of 1.51 GB (it holds
-/// about three planes a channel at any moment, docs/algorithm.md 3.7; a fourth covers
-/// their borders and a band's halo), the paper preset and the bilateral filter at 0.58
-/// and 1.01 GB against 1.51 GB.
-const WORKING_PLANES: u64 = 4;
+/// Memory a frame's filtering takes besides what reading it leaves, in float planes per
+/// beauty channel (colour and alpha): the filter's working planes and the output. Chosen
+/// from the peak RSS of whole runs (README, Guarantees), where the estimate is the largest
+/// of reading, filtering and writing: on a 4096x4096 float RGB frame (beauty 0.20 GB)
+/// AWAM-MC holds at most about three planes a channel at any moment (docs/algorithm.md
+/// 3.7; a fourth covers their borders and a band's halo), peaking at 0.64 GB (default
+/// preset) and 0.53 GB (paper) against an estimate of 1.07 GB. The baselines hold up to
+/// five: the 0-255 values they filter, a bordered copy, rows and output (the bilateral
+/// filter 1.01 GB, the median and Gaussian 0.81 GB, against 1.27 GB; non-local means
+/// 0.13 GB on a 1920x1080 frame against 0.19 GB).
+fn working_planes(method: &Method) -> u64 {
+    match method {
+        Method::Awam(_) => 4,
+        _ => 5,
+    }
+}
 
 /// Whether `method` uses render passes: the default preset only.
 fn uses_passes(method: &Method) -> bool {
@@ -270,8 +278,8 @@ struct Need {
     band_rows: Option<usize>,
 }
 
-/// What a frame needs at its peak: its decoded file, the filter's working planes, and a
-/// fixed allowance for the program itself. When that is more than `max_memory`, AWAM-MC
+/// What a frame needs at its peak: the largest of what reading, filtering and writing it
+/// hold, and a fixed allowance for the program itself. When that is more than `max_memory`, AWAM-MC
 /// (either preset) filters it in the tallest bands of rows that fit.
 fn frame_need(
     job: &Job,
@@ -293,11 +301,29 @@ fn frame_need(
         0
     };
     // per pixel: the working planes, the passes', and the two masks
-    let per_pixel = (4 * planes * WORKING_PLANES)
+    let per_pixel = (4 * planes * working_planes(method))
         .saturating_add(4 * pass_planes)
         .saturating_add(2);
-    let fixed = fp.decoded_bytes.saturating_add(PROGRAM_BYTES);
-    let whole = fixed.saturating_add(pixels.saturating_mul(per_pixel));
+    let beauty = pixels.saturating_mul(4 * planes);
+    // A whole frame's phases follow one another, so its need is the largest of them, not
+    // their sum: reading (every channel as stored, and the beauty as floats), filtering
+    // (what reading leaves, the working planes with the output, the passes and masks) and
+    // writing (what reading leaves, the output, the passes and masks, and the beauty going
+    // back to its stored type with the blocks in flight). What reading leaves counts the
+    // input's beauty also where the filter lets it go.
+    let reading = fp.decoded_bytes.saturating_sub(fp.write_bytes);
+    let filtering = fp
+        .held_bytes
+        .saturating_add(pixels.saturating_mul(per_pixel));
+    let writing = fp
+        .held_bytes
+        .saturating_add(beauty)
+        .saturating_add(fp.write_bytes)
+        .saturating_add(pixels.saturating_mul(4 * pass_planes + 2));
+    let whole = reading
+        .max(filtering)
+        .max(writing)
+        .saturating_add(PROGRAM_BYTES);
     let params = match method {
         Method::Awam(p) if whole > max_memory && args.temporal == 0 => p,
         _ => {
@@ -308,12 +334,11 @@ fn frame_need(
             })
         }
     };
-    // In bands: what reading holds, the whole frame's output planes, masks, render passes
-    // (and with them the noise levels), and either one band's working planes with its
-    // halo or, once the input's planes are freed, what writing takes
+    // In bands: what reading holds (the input's float planes then take the output, band by
+    // band), masks, render passes (and with them the noise levels), and either one band's
+    // working planes with its halo or what writing takes
     let width = fp.width as u64;
-    let beauty = pixels.saturating_mul(4 * planes);
-    let frame_wide = (4 * planes).saturating_add(2).saturating_add(if passes {
+    let frame_wide = 2u64.saturating_add(if passes {
         4 * (BANDED_PASS_PLANES + 1)
     } else {
         0
@@ -323,15 +348,16 @@ fn frame_need(
         .saturating_add(PROGRAM_BYTES)
         .saturating_add(pixels.saturating_mul(frame_wide));
     // a band's rows also come as a copy of the input's and go as the band's own result (a
-    // float plane per channel each), and one plane per channel more than `WORKING_PLANES`
+    // float plane per channel each), and one plane per channel more than [`working_planes`]
     // covers the working planes' borders, the halo's share of them and the allocator's
     // (measured: 7680x4320 RGB, 38 bytes a pixel at the whole frame's peak, everything
-    // included)
+    // included); two more hold the own rows of the bands waiting to be written over the
+    // input, fewer than the band's and its halo's rows twice
     let per_row = width
-        .saturating_mul(per_pixel.saturating_add(12 * planes))
+        .saturating_mul(per_pixel.saturating_add(20 * planes))
         .max(1);
     let halo = 2 * crate::band_halo(params) as u64;
-    let writing = fp.write_bytes.saturating_sub(beauty);
+    let writing = fp.write_bytes;
     let banded =
         |rows: u64| fixed.saturating_add(writing.max((rows + halo).saturating_mul(per_row)));
     // bands as tall as fit in all but a 32nd of the limit: the allocator's own share
@@ -524,31 +550,33 @@ fn run_job(
     };
     let result = (|| -> anyhow::Result<Outcome> {
         let mut loaded = load(&job.item, method, args, read_limits)?;
-        let image = &loaded.decoded.image;
         let guides = &loaded.passes.guides;
+        // AWAM-MC is given the input, which it frees once it has read it (whole) or takes
+        // the result in (in bands): a frame less at the peak; the output's size stays
+        let take = |decoded: &mut crate::Image| {
+            let shell = crate::Image {
+                width: decoded.width,
+                height: decoded.height,
+                color: Vec::new(),
+                alpha: None,
+                transfer: decoded.transfer,
+            };
+            std::mem::replace(decoded, shell)
+        };
         let result = match (method, need.band_rows) {
-            (Method::Awam(params), Some(rows)) if rows < image.height => {
+            (Method::Awam(params), Some(rows)) if rows < loaded.decoded.image.height => {
                 loaded.notes.push(format!(
                     "filtered in bands of {rows} rows to fit the memory limit (the same output, more time)"
                 ));
-                crate::denoise_in_bands(image, guides, params, rows)?
+                let image = take(&mut loaded.decoded.image);
+                crate::denoise_in_bands_owned(image, guides, params, rows)?
             }
             (Method::Awam(params), _) => {
-                // the input goes to the filter, which frees its planes once it has read
-                // them: a frame less at the peak
-                let decoded = &mut loaded.decoded.image;
-                let shell = crate::Image {
-                    width: decoded.width,
-                    height: decoded.height,
-                    color: Vec::new(),
-                    alpha: None,
-                    transfer: decoded.transfer,
-                };
-                let image = std::mem::replace(decoded, shell);
+                let image = take(&mut loaded.decoded.image);
                 crate::denoise_owned(image, guides, params)?
             }
             (baseline, _) => {
-                let image = baseline.apply(image)?;
+                let image = baseline.apply(&loaded.decoded.image)?;
                 let report = crate::Summary {
                     width: image.width,
                     height: image.height,

@@ -3,18 +3,19 @@
 
 use super::planes::Padded;
 use super::{correlation, features, working, Globals, Working};
-use crate::bands::{assemble, bands, halo, Band};
+use crate::bands::{assemble, bands, halo, Band, Frame};
 use crate::error::Result;
 use crate::guides::Guides;
 use crate::image::Image;
 use crate::output::Denoised;
 use crate::params::Params;
 
-/// The default preset's output for `input` with its `guides`, filtered in bands of `rows`
-/// rows: the whole frame's, bit for bit.
-pub(crate) fn run(input: &Image, guides: &Guides, p: &Params, rows: usize) -> Result<Denoised> {
-    let bands = bands(input.height, rows, halo(p));
-    let given = globals(input, guides, p, &bands);
+/// The default preset's output for `input` (lent or given, [`Frame`]) with its `guides`,
+/// filtered in bands of `rows` rows: the whole frame's, bit for bit.
+pub(crate) fn run(input: Frame, guides: &Guides, p: &Params, rows: usize) -> Result<Denoised> {
+    let image = input.image();
+    let bands = bands(image.height, rows, halo(p));
+    let given = globals(image, guides, p, &bands);
     let clamped = guides.albedo.as_deref().map_or(0, features::clamped);
     assemble(input, guides, &bands, clamped, |image, guides| {
         let frame = super::prepare(image, guides, p, Some(&given))?;

@@ -440,10 +440,10 @@ fn footprint_of(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Footp
     let planes = (color_channels + usize::from(has_alpha)) as u64;
     let beauty_f32 = planes.saturating_mul(4 * width as u64 * height as u64);
     // Reading holds every channel as stored plus the float beauty planes; writing adds the
-    // beauty channels converted back to their stored type, and the blocks in flight.
+    // blocks in flight (the beauty's samples go back to their stored type a line at a time,
+    // from the image's planes).
     let decoded_bytes = stored
         .saturating_add(beauty_f32)
-        .saturating_add(beauty_stored)
         .saturating_add(overhead.saturating_mul(2));
     Ok(Footprint {
         width,
@@ -452,7 +452,7 @@ fn footprint_of(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Footp
         has_alpha,
         decoded_bytes,
         held_bytes: (stored - beauty_stored.min(stored)).saturating_add(beauty_f32),
-        write_bytes: beauty_stored.saturating_add(overhead),
+        write_bytes: overhead,
     })
 }
 

@@ -176,7 +176,7 @@ pub struct Footprint {
     /// EXR every other channel as stored.
     pub held_bytes: u64,
     /// What [`write()`] needs beyond the image it is given and what [`read`] still holds:
-    /// the beauty converted back to its stored type and the blocks (or stream) in flight.
+    /// the blocks (or stream) in flight, and for a PNG the image converted to its samples.
     pub write_bytes: u64,
 }
 

@@ -96,6 +96,45 @@ pub fn children_peak_rss() -> u64 {
     usage.ru_maxrss as u64 * 1024
 }
 
+/// Runs the real `awam` binary, and learns the peak resident memory of that child alone
+/// (`wait4`'s usage, in bytes), whatever other children the test has run: its output and
+/// that peak.
+// the child is waited for by `wait4`, which gives its own usage (`Child::wait` does not)
+#[allow(clippy::zombie_processes)]
+pub fn awam_peak(args: &[&dyn AsRef<std::ffi::OsStr>]) -> (Output, u64) {
+    use std::io::{Read, Seek};
+    use std::os::unix::process::ExitStatusExt;
+    let mut stderr_file = tempfile::tempfile().expect("a file for stderr");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_awam"))
+        .args(args.iter().map(|a| a.as_ref()))
+        .stdout(std::process::Stdio::piped())
+        .stderr(stderr_file.try_clone().expect("a file for stderr"))
+        .spawn()
+        .expect("run awam");
+    let mut stdout = Vec::new();
+    child
+        .stdout
+        .take()
+        .expect("piped")
+        .read_to_end(&mut stdout)
+        .expect("read awam's output");
+    let mut status = 0;
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: wait4 fills the status and the struct it is given and keeps no pointer to
+    // them; the child is ours and not yet waited for (Child::wait is never called on it).
+    let pid = unsafe { libc::wait4(child.id() as libc::pid_t, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as libc::pid_t, "wait4");
+    let mut stderr = Vec::new();
+    stderr_file.rewind().expect("rewind stderr");
+    stderr_file.read_to_end(&mut stderr).expect("read stderr");
+    let output = Output {
+        status: std::process::ExitStatus::from_raw(status),
+        stdout,
+        stderr,
+    };
+    (output, usage.ru_maxrss as u64 * 1024)
+}
+
 /// The fixture frame `scene/name` (its beauty) repeated `k × k` times: a large float frame.
 pub fn tiled_fixture(scene: &str, name: &str, k: usize) -> awam::Image {
     let src = awam::io::read(&fixture(scene, name), u64::MAX)
