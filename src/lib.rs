@@ -63,7 +63,8 @@ pub use crate::params::{Params, Preset};
 /// Denoises every colour channel of `input` with `params` (alpha passes through): the
 /// paper's method for [`Preset::Paper`], the default preset's pipeline for
 /// [`Preset::Default`]. Fails only on invalid parameters, or on a colour layout a preset
-/// does not take (the default preset takes 1 to 4 colour channels).
+/// does not take (the default preset takes 1 to 4 colour channels). An image of no pixels
+/// (0 wide or 0 high) comes back as it is, with empty masks.
 ///
 /// The output is the same, bit for bit, for any number of rayon threads and on every
 /// instruction set.
@@ -77,10 +78,22 @@ pub fn denoise(input: &Image, params: &Params) -> Result<Denoised> {
 pub fn denoise_guided(input: &Image, guides: &Guides, params: &Params) -> Result<Denoised> {
     params.validate()?;
     guides.check(input.width, input.height)?;
+    if let Some(empty) = nothing_to_filter(input) {
+        return Ok(empty);
+    }
     match params.preset {
         Preset::Paper => paper::run(input, params),
         Preset::Default => default::run(input, guides, params),
     }
+}
+
+/// The result for an image of no pixels (0 wide or 0 high), which every stage would have
+/// to treat apart: the image itself, with empty masks.
+fn nothing_to_filter(input: &Image) -> Option<Denoised> {
+    (input.pixels() == 0).then(|| {
+        let counts = sanitize::Counts::default();
+        Denoised::new(input, input.color.clone(), Vec::new(), Vec::new(), counts)
+    })
 }
 
 /// [`denoise_guided`] of an `input` it may let go, with the same output: the default
@@ -90,6 +103,9 @@ pub fn denoise_guided(input: &Image, guides: &Guides, params: &Params) -> Result
 pub fn denoise_owned(input: Image, guides: &Guides, params: &Params) -> Result<Denoised> {
     params.validate()?;
     guides.check(input.width, input.height)?;
+    if let Some(empty) = nothing_to_filter(&input) {
+        return Ok(empty);
+    }
     match params.preset {
         Preset::Paper => paper::run(&input, params),
         Preset::Default => default::run_owned(input, guides, params),
@@ -140,7 +156,7 @@ fn in_bands(
             "a band needs at least one row".into(),
         ));
     }
-    if rows >= image.height {
+    if rows >= image.height || image.pixels() == 0 {
         return match input {
             bands::Frame::Lent(image) => denoise_guided(image, guides, params),
             bands::Frame::Given(image) => denoise_owned(image, guides, params),
@@ -175,8 +191,8 @@ pub struct Frame {
 
 impl Frame {
     /// Takes `input` (with its `guides`) through the default preset's stages before its
-    /// second pass. Fails as [`denoise_guided`] does, and for any preset but the default
-    /// (the paper's method filters one image).
+    /// second pass. Fails as [`denoise_guided`] does, for any preset but the default (the
+    /// paper's method filters one image), and for an image of no pixels.
     pub fn prepare(input: &Image, guides: &Guides, params: &Params) -> Result<Frame> {
         params.validate()?;
         guides.check(input.width, input.height)?;
@@ -184,6 +200,11 @@ impl Frame {
             return Err(Error::InvalidParameter(
                 "temporal filtering needs the default preset (the paper's method filters one image)"
                     .into(),
+            ));
+        }
+        if input.pixels() == 0 {
+            return Err(Error::InvalidParameter(
+                "an image of no pixels has no frame to prepare".into(),
             ));
         }
         Ok(Frame {

@@ -210,6 +210,9 @@ impl Method {
         if let Method::Awam(p) = self {
             return Ok(crate::denoise_guided(input, guides, p)?.image);
         }
+        if input.pixels() == 0 {
+            return Ok(input.clone());
+        }
         let (w, h) = (input.width, input.height);
         // The 0-255 values an 8-bit frame can hold: out-of-range samples clipped, NaN as 0
         // (as `linear_to_srgb` does for linear input).

@@ -365,3 +365,39 @@ fn thread_counts_are_bounded() {
         &["1000000", "18446744073709551616", "-1", "many"],
     );
 }
+
+#[test]
+fn an_image_of_no_pixels_comes_back_as_it_is_from_every_method() {
+    for (w, h) in [(0, 0), (0, 5), (5, 0)] {
+        let image =
+            awam::Image::new(w, h, vec![Vec::new(); 3], None, awam::Transfer::Linear).unwrap();
+        let what = format!("{w}x{h}");
+        for p in [awam::Params::DEFAULT, awam::Params::PAPER] {
+            let lent = awam::denoise(&image, &p).unwrap();
+            let given = awam::denoise_owned(image.clone(), &awam::Guides::NONE, &p).unwrap();
+            let banded = awam::denoise_in_bands_owned(image.clone(), &awam::Guides::NONE, &p, 1);
+            for out in [lent, given, banded.unwrap()] {
+                assert_eq!((out.image.width, out.image.height), (w, h), "{what}");
+                assert_eq!(out.image.color.len(), 3, "{what}");
+                assert!(
+                    out.noisy_mask.is_empty() && out.firefly_mask.is_empty(),
+                    "{what}"
+                );
+            }
+        }
+        for m in [
+            awam::Method::MEDIAN,
+            awam::Method::GAUSSIAN,
+            awam::Method::BILATERAL,
+            awam::Method::NLMEANS,
+        ] {
+            let out = m.apply(&image).unwrap();
+            assert_eq!((out.width, out.height), (w, h), "{what} {}", m.name());
+        }
+        // temporal filtering says why it can't prepare such a frame
+        let err = awam::Frame::prepare(&image, &awam::Guides::NONE, &awam::Params::DEFAULT)
+            .err()
+            .expect("refused");
+        assert!(err.to_string().contains("no pixels"), "{err}");
+    }
+}
