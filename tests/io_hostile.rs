@@ -883,3 +883,159 @@ fn a_random_order_tiled_file_is_written_the_same_every_time() {
     }
     assert!(outs.windows(2).all(|w| w[0] == w[1]));
 }
+
+/// Writes `layers` as one file (several parts when more than one, each named).
+fn parts_file(path: &Path, mut layers: Vec<Layer<AnyChannels<FlatSamples>>>) {
+    let size = layers[0].size;
+    if layers.len() > 1 {
+        for (i, l) in layers.iter_mut().enumerate() {
+            l.attributes.layer_name = Some(Text::from(format!("part{i}").as_str()));
+        }
+    }
+    let layers: Layers<AnyChannels<FlatSamples>> = layers.into_iter().collect();
+    exr::prelude::Image::from_layers(
+        ImageAttributes::new(IntegerBounds::from_dimensions(size)),
+        layers,
+    )
+    .write()
+    .to_file(path)
+    .unwrap();
+}
+
+#[test]
+fn channels_let_go_after_reading_are_written_and_read_back_from_the_blocks_the_same() {
+    let d = tmp();
+    let with = |mut l: Layer<AnyChannels<FlatSamples>>, blocks: Blocks, order: LineOrder| {
+        l.encoding.blocks = blocks;
+        l.encoding.line_order = order;
+        l
+    };
+    let scan = Blocks::ScanLines;
+    let tiles = Blocks::Tiles(Vec2(16, 8));
+    let (down, any) = (LineOrder::Decreasing, LineOrder::Unspecified);
+    // an integer channel beside the beauty
+    let mut ids = rgb_layer(37, 29, true, Compression::ZIP16, &["A", "Z"], 5);
+    ids.channel_data.list.push(AnyChannel::new(
+        "id",
+        FlatSamples::U32((0..37 * 29).map(|i| i * 7919).collect()),
+    ));
+    ids.channel_data = AnyChannels::sort(ids.channel_data.list);
+    let cases: Vec<(&str, Vec<Layer<AnyChannels<FlatSamples>>>)> = vec![
+        (
+            "zip, two parts",
+            vec![
+                rgb_layer(
+                    37,
+                    29,
+                    true,
+                    Compression::ZIP16,
+                    &["A", "albedo.R", "albedo.G", "albedo.B", "Z"],
+                    1,
+                ),
+                rgb_layer(
+                    37,
+                    29,
+                    false,
+                    Compression::RLE,
+                    &["normal.X", "normal.Y", "normal.Z"],
+                    2,
+                ),
+            ],
+        ),
+        (
+            "piz, float",
+            vec![rgb_layer(37, 29, false, Compression::PIZ, &["Z"], 3)],
+        ),
+        (
+            "zips, decreasing",
+            vec![with(
+                rgb_layer(37, 29, true, Compression::ZIP1, &["Z"], 4),
+                scan,
+                down,
+            )],
+        ),
+        (
+            "tiles in random order",
+            vec![with(
+                rgb_layer(
+                    37,
+                    29,
+                    true,
+                    Compression::ZIP16,
+                    &["Z", "normal.X", "normal.Y", "normal.Z"],
+                    6,
+                ),
+                tiles,
+                any,
+            )],
+        ),
+        ("an integer channel", vec![ids]),
+        // a lossy part is rewritten losslessly from its samples; the other from its blocks
+        (
+            "lossy beauty, zip part",
+            vec![
+                rgb_layer(37, 29, true, Compression::DWAA(None), &["Z"], 7),
+                rgb_layer(37, 29, true, Compression::ZIP16, &["albedo.R"], 8),
+            ],
+        ),
+        (
+            "uncompressed",
+            vec![rgb_layer(
+                37,
+                29,
+                true,
+                Compression::Uncompressed,
+                &["Z"],
+                9,
+            )],
+        ),
+    ];
+    let mut files: Vec<(String, std::path::PathBuf)> = Vec::new();
+    for (i, (what, layers)) in cases.into_iter().enumerate() {
+        let p = d.path().join(format!("in{i}.exr"));
+        parts_file(&p, layers);
+        files.push((what.to_string(), p));
+    }
+    // and renders: Blender's, with Cryptomatte and its passes, and Mitsuba's
+    for (scene, name) in [
+        ("room", "room_0008spp.exr"),
+        ("cornell", "cornell_0016spp.exr"),
+    ] {
+        files.push((name.to_string(), common::fixture(scene, name)));
+    }
+    let limits = Limits::new(io::DEFAULT_MAX_PIXELS, u64::MAX);
+    // the generated normals are random, not unit vectors
+    let spec = io::PassSpec {
+        normal_range: io::NormalRange::Signed,
+        ..io::PassSpec::AUTO
+    };
+    for (what, src) in &files {
+        let write = |release: bool| -> (Vec<u8>, io::Passes) {
+            let mut decoded = io::read(src, u64::MAX).unwrap();
+            // the beauty changed, as a filter changes it
+            let mut image = decoded.image.clone();
+            image
+                .color
+                .iter_mut()
+                .flatten()
+                .for_each(|v| *v = 0.5 * *v + 0.25);
+            if release {
+                decoded.source.release();
+            }
+            // the passes are read from the blocks where their channels were let go
+            let passes = io::read_passes(&decoded, &spec, &limits).unwrap();
+            let out = d.path().join(format!("out-{release}.exr"));
+            io::write(&out, &image, Some(&mut decoded.source)).unwrap();
+            (fs::read(&out).unwrap(), passes)
+        };
+        let (kept, kept_passes) = write(false);
+        let (released, released_passes) = write(true);
+        assert!(kept == released, "{what}: the bytes differ");
+        assert!(kept_passes == released_passes, "{what}: the passes differ");
+        // the cases with passes have them
+        if what.contains("parts") || what.contains("tiles") || what.contains("room") {
+            assert!(kept_passes.guides.normal.is_some(), "{what}: no normal");
+            assert!(kept_passes.depth.is_some(), "{what}: no depth");
+        }
+    }
+}

@@ -241,9 +241,10 @@ fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
 /// AWAM-MC holds at most about three planes a channel at any moment (docs/algorithm.md
 /// 3.7; a fourth covers their borders and a band's halo), peaking at 0.64 GB (default
 /// preset) and 0.53 GB (paper) against an estimate of 1.07 GB. The baselines hold up to
-/// five: the 0-255 values they filter, a bordered copy, rows and output (the bilateral
-/// filter 1.01 GB, the median and Gaussian 0.81 GB, against 1.27 GB; non-local means
-/// 0.13 GB on a 1920x1080 frame against 0.19 GB).
+/// four (the 0-255 values they filter, a bordered copy, the output's rows and planes),
+/// and a fifth covers the bordered copy's margin at large radii and the allocator's: the
+/// bilateral filter peaks at 1.01 GB, the median and Gaussian at 0.81 GB, against 1.27 GB
+/// (non-local means 0.13 GB on a 1920x1080 frame against 0.19 GB).
 fn working_planes(method: &Method) -> u64 {
     match method {
         Method::Awam(_) => 4,
@@ -279,8 +280,8 @@ struct Need {
 }
 
 /// What a frame needs at its peak: the largest of what reading, filtering and writing it
-/// hold, and a fixed allowance for the program itself. When that is more than `max_memory`, AWAM-MC
-/// (either preset) filters it in the tallest bands of rows that fit.
+/// hold, and a fixed allowance for the program itself. When that is more than
+/// `max_memory`, AWAM-MC (either preset) filters it in the tallest bands of rows that fit.
 fn frame_need(
     job: &Job,
     method: &Method,
@@ -306,17 +307,19 @@ fn frame_need(
         .saturating_add(2);
     let beauty = pixels.saturating_mul(4 * planes);
     // A whole frame's phases follow one another, so its need is the largest of them, not
-    // their sum: reading (every channel as stored, and the beauty as floats), filtering
-    // (what reading leaves, the working planes with the output, the passes and masks) and
-    // writing (what reading leaves, the output, the passes and masks, and the beauty going
-    // back to its stored type with the blocks in flight). What reading leaves counts the
-    // input's beauty also where the filter lets it go.
+    // their sum: reading (every channel as stored, the compressed blocks kept and the
+    // beauty as floats), filtering (what reading leaves once the channels other than the
+    // beauty's are let go for those blocks, the working planes with the output, the passes,
+    // which are read from the blocks then, and masks) and writing (what reading leaves, the
+    // output, the passes and masks, and the blocks in flight). What reading leaves counts
+    // the input's beauty also where the filter lets it go, and writing the passes, which
+    // are freed before it.
     let reading = fp.decoded_bytes.saturating_sub(fp.write_bytes);
     let filtering = fp
-        .held_bytes
+        .released_bytes
         .saturating_add(pixels.saturating_mul(per_pixel));
     let writing = fp
-        .held_bytes
+        .released_bytes
         .saturating_add(beauty)
         .saturating_add(fp.write_bytes)
         .saturating_add(pixels.saturating_mul(4 * pass_planes + 2));
@@ -344,7 +347,7 @@ fn frame_need(
         0
     });
     let fixed = fp
-        .held_bytes
+        .released_bytes
         .saturating_add(PROGRAM_BYTES)
         .saturating_add(pixels.saturating_mul(frame_wide));
     // a band's rows also come as a copy of the input's and go as the band's own result (a
@@ -364,7 +367,7 @@ fn frame_need(
     let room = (max_memory - max_memory / 32).saturating_sub(fixed) / per_row;
     let rows = room.saturating_sub(halo).clamp(1, fp.height.max(1) as u64);
     Ok(Need {
-        bytes: banded(rows),
+        bytes: banded(rows).max(reading.saturating_add(PROGRAM_BYTES)),
         pixels,
         band_rows: Some(rows as usize),
     })
@@ -439,8 +442,11 @@ fn load(
     limits: &io::Limits,
 ) -> anyhow::Result<Loaded> {
     let input = &item.input;
-    let decoded = io::read_layer(input, limits, args.passes.layer.as_deref())
+    let mut decoded = io::read_layer(input, limits, args.passes.layer.as_deref())
         .with_context(|| format!("can't read {}", input.display()))?;
+    // the channels the filter does not change go back from the file's compressed blocks,
+    // which the passes are read from too
+    decoded.source.release();
     let mut notes = Vec::new();
     let passes = if uses_passes(method) {
         let spec = args.passes.spec(item, args.temporal > 0)?;

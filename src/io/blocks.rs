@@ -9,6 +9,8 @@
 //! sequential writer for every compression but ZIP, which [`super::zip`] compresses.
 
 use super::exr::SampleType;
+use exr::block::chunk::Chunk;
+use exr::block::lines::LineIndex;
 use exr::block::reader::ChunksReader;
 use exr::block::writer::ChunksWriter;
 use exr::block::{BlockIndex, UncompressedBlock};
@@ -18,8 +20,9 @@ use exr::image::write::layers::{LayersWriter, WritableLayers};
 use exr::image::write::samples::{SamplesWriter, WritableSamples};
 use exr::image::FlatImage;
 use exr::meta::header::Header;
+use exr::meta::MetaData;
 use exr::prelude::{f16, ReadChannels};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::io::{Read, Seek, Write};
 use std::sync::Mutex;
 
@@ -31,9 +34,24 @@ fn window() -> usize {
     rayon::current_num_threads() + 2
 }
 
+/// A file's compressed blocks, each as it was read, by the block it decompresses to: what
+/// the channels the filter does not change are written back from ([`Held`]), in a
+/// file's compressed size rather than as decoded samples.
+#[derive(Debug)]
+pub(crate) struct Compressed {
+    /// The file's headers, which the blocks decompress with.
+    pub(crate) meta: MetaData,
+    pub(crate) blocks: HashMap<BlockIndex, Chunk>,
+}
+
 /// Decodes every layer, channel and attribute of the file at its largest resolution level,
-/// as `exr::prelude::read()...all_layers().all_attributes().pedantic()` does.
-pub(crate) fn decode(file: impl Read + Seek + Send) -> Result<FlatImage> {
+/// as `exr::prelude::read()...all_layers().all_attributes().pedantic()` does; with the
+/// compressed blocks, as read, of the layers for which `keep` of their index and header
+/// says so.
+pub(crate) fn decode_keeping(
+    file: impl Read + Seek + Send,
+    keep: impl Fn(usize, &Header) -> bool,
+) -> Result<(FlatImage, Compressed)> {
     let pedantic = true;
     let chunks = exr::block::read(file, pedantic)?;
     let template = exr::prelude::read()
@@ -52,16 +70,49 @@ pub(crate) fn decode(file: impl Read + Seek + Send) -> Result<FlatImage> {
         layers.filter_block(meta, tile, block)
     })?;
     let meta = chunks.meta_data().clone();
+    let keeps: Vec<bool> = meta
+        .headers
+        .iter()
+        .enumerate()
+        .map(|(i, h)| keep(i, h))
+        .collect();
+    let mut blocks = HashMap::new();
     in_order(
         parallel(&meta.headers),
         || chunks.next(),
-        |chunk| UncompressedBlock::decompress_chunk(chunk, &meta, pedantic),
-        |block| layers.read_block(&meta.headers, block),
+        |chunk| {
+            let kept = keeps.get(chunk.layer_index).copied().unwrap_or(false);
+            let kept = kept.then(|| chunk.clone());
+            Ok((
+                UncompressedBlock::decompress_chunk(chunk, &meta, pedantic)?,
+                kept,
+            ))
+        },
+        |(block, kept)| {
+            if let Some(chunk) = kept {
+                blocks.insert(block.index, chunk);
+            }
+            layers.read_block(&meta.headers, block)
+        },
     )?;
-    Ok(exr::image::Image {
+    let image = exr::image::Image {
         attributes,
         layer_data: layers.into_layers(),
-    })
+    };
+    Ok((image, Compressed { meta, blocks }))
+}
+
+/// [`decode_keeping`] with no compressed block kept.
+pub(crate) fn decode(file: impl Read + Seek + Send) -> Result<FlatImage> {
+    Ok(decode_keeping(file, |_, _| false)?.0)
+}
+
+/// Layers whose channels other than the given ones ([`Given`]) stand empty in the file
+/// being written and come from its source's compressed blocks ([`Compressed`]), which
+/// have the same geometry: per layer of the file, whether it is one.
+pub(crate) struct Held<'a> {
+    pub(crate) compressed: &'a Compressed,
+    pub(crate) layers: &'a [bool],
 }
 
 /// Channels of one layer that are written from planes given beside the file instead of
@@ -83,6 +134,7 @@ pub(crate) struct Given<'a> {
 pub(crate) fn encode(
     file: &FlatImage,
     given: Option<&Given>,
+    held: Option<&Held>,
     out: impl Write + Seek + Send,
 ) -> UnitResult {
     let headers = file.layer_data.infer_headers(&file.attributes);
@@ -93,11 +145,12 @@ pub(crate) fn encode(
             parallel(&meta.headers),
             || order.next().map(Ok),
             |(index_in_header, index)| {
-                let data = match given {
-                    Some(given) if given.layer == index.layer => {
-                        extract_given(file, &meta.headers[index.layer], given, index)
-                    }
-                    _ => layers.extract_uncompressed_block(&meta.headers, index),
+                let header = &meta.headers[index.layer];
+                let given = given.filter(|g| g.layer == index.layer);
+                let data = match (held.filter(|h| h.layers[index.layer]), given) {
+                    (Some(held), given) => from_held(held, header, given, index)?,
+                    (None, Some(given)) => extract_given(file, header, given, index),
+                    (None, None) => layers.extract_uncompressed_block(&meta.headers, index),
                 };
                 let block = UncompressedBlock { index, data };
                 Ok((
@@ -129,6 +182,124 @@ fn extract_given(file: &FlatImage, header: &Header, given: &Given, index: BlockI
                 .extract_line(line),
         }
     })
+}
+
+/// The uncompressed bytes of a block of a layer written from its source's compressed
+/// blocks ([`Held`]): the source's block of the same place, decompressed, with the lines of
+/// the `given` channels written from their planes.
+fn from_held(
+    held: &Held,
+    header: &Header,
+    given: Option<&Given>,
+    index: BlockIndex,
+) -> Result<Vec<u8>> {
+    let chunk =
+        held.compressed.blocks.get(&index).ok_or_else(|| {
+            exr::error::Error::Invalid("a block the source file did not have".into())
+        })?;
+    let block = UncompressedBlock::decompress_chunk(chunk.clone(), &held.compressed.meta, true)?;
+    if block.index != index {
+        return Err(exr::error::Error::Invalid(
+            "a source block of another geometry".into(),
+        ));
+    }
+    let mut data = block.data;
+    if let Some(given) = given {
+        let width = header.layer_size.width();
+        for (bytes, line) in LineIndex::lines_in_block(index, &header.channels) {
+            if let Some((plane, ty)) = given.planes[line.channel] {
+                let start = line.position.y() * width + line.position.x();
+                put_line(&plane[start..][..line.sample_count], ty, &mut data[bytes]);
+            }
+        }
+    }
+    Ok(data)
+}
+
+/// The samples of the `channels` (their indices in the layer's list, each 16- or 32-bit
+/// float) of layer `layer`, as float planes, decompressed from its kept blocks, a few at a
+/// time on the current rayon pool: a render pass read from a layer whose decoded samples
+/// were let go. Every block of the layer must have been kept.
+pub(crate) fn channels_from_blocks(
+    compressed: &Compressed,
+    layer: usize,
+    channels: &[usize],
+) -> Result<Vec<Vec<f32>>> {
+    let meta = &compressed.meta;
+    let header = meta
+        .headers
+        .get(layer)
+        .ok_or_else(|| exr::error::Error::Invalid("a layer the source file did not have".into()))?;
+    let width = header.layer_size.width();
+    let pixels = width * header.layer_size.height();
+    let mut types = Vec::with_capacity(channels.len());
+    for &c in channels {
+        types.push(match header.channels.list.get(c).map(|c| c.sample_type) {
+            Some(exr::meta::attribute::SampleType::F16) => SampleType::F16,
+            Some(exr::meta::attribute::SampleType::F32) => SampleType::F32,
+            _ => {
+                return Err(exr::error::Error::Invalid(
+                    "a float channel the layer does not have".into(),
+                ))
+            }
+        });
+    }
+    let mut indices: Vec<&BlockIndex> = compressed
+        .blocks
+        .keys()
+        .filter(|b| b.layer == layer)
+        .collect();
+    // in the file's own order of places (the map has none), for the same work every run
+    indices.sort_by_key(|b| (b.pixel_position.y(), b.pixel_position.x()));
+    let mut covered = 0;
+    let mut planes = vec![vec![0.0f32; pixels]; channels.len()];
+    let mut next = indices.into_iter();
+    in_order(
+        parallel(&meta.headers),
+        || next.next().map(Ok),
+        |index| {
+            let chunk = compressed.blocks[index].clone();
+            let block = UncompressedBlock::decompress_chunk(chunk, meta, true)?;
+            if block.index != *index {
+                return Err(exr::error::Error::Invalid(
+                    "a source block of another geometry".into(),
+                ));
+            }
+            Ok(block)
+        },
+        |block| {
+            covered += block.index.pixel_size.area();
+            for (bytes, line) in LineIndex::lines_in_block(block.index, &header.channels) {
+                if let Some(k) = channels.iter().position(|&c| c == line.channel) {
+                    let start = line.position.y() * width + line.position.x();
+                    let values = &mut planes[k][start..][..line.sample_count];
+                    get_line(&block.data[bytes], types[k], values);
+                }
+            }
+            Ok(())
+        },
+    )?;
+    if covered != pixels {
+        return Err(exr::error::Error::Invalid(
+            "blocks that do not cover the layer".into(),
+        ));
+    }
+    Ok(planes)
+}
+
+/// Samples of type `ty` in native byte order, from `bytes`, into `values` (as long as
+/// they): [`put_line`]'s reverse.
+fn get_line(bytes: &[u8], ty: SampleType, values: &mut [f32]) {
+    match ty {
+        SampleType::F32 => bytes
+            .chunks_exact(4)
+            .zip(values)
+            .for_each(|(b, v)| *v = f32::from_ne_bytes([b[0], b[1], b[2], b[3]])),
+        SampleType::F16 => bytes
+            .chunks_exact(2)
+            .zip(values)
+            .for_each(|(b, v)| *v = f16::from_ne_bytes([b[0], b[1]]).to_f32()),
+    }
 }
 
 /// `values` as samples of type `ty` in native byte order, into `bytes` (as long as they).
@@ -303,7 +474,7 @@ mod tests {
 
     fn ours(image: &FlatImage) -> Vec<u8> {
         let mut out = Cursor::new(Vec::new());
-        encode(image, None, &mut out).unwrap();
+        encode(image, None, None, &mut out).unwrap();
         out.into_inner()
     }
 
@@ -578,7 +749,7 @@ mod tests {
                 let (empty, filled, given) = given_and_filled(&file, layer, names, &mut planes);
                 let mut out = Cursor::new(Vec::new());
                 pool(2)
-                    .install(|| encode(&empty, Some(&given), &mut out))
+                    .install(|| encode(&empty, Some(&given), None, &mut out))
                     .unwrap();
                 assert!(
                     canonical(out.into_inner()) == canonical(ours(&filled)),

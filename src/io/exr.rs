@@ -47,6 +47,12 @@ pub struct ExrSource {
     alpha: Option<usize>,
     types: Vec<SampleType>,
     substitutions: Vec<Substitution>,
+    /// The compressed blocks, as read, of the layers whose compression is written back
+    /// unchanged (and is not `Uncompressed`, where they would be as large as the samples).
+    compressed: Option<std::sync::Arc<super::blocks::Compressed>>,
+    /// Per layer: its channels other than the beauty's were let go ([`ExrSource::release`])
+    /// and are written back from `compressed`.
+    released: Vec<bool>,
     /// The file's parts and channel groups, and which group is the beauty.
     pub(crate) parts: Vec<PartView>,
     pub(crate) groups: Vec<Group>,
@@ -79,6 +85,42 @@ impl ExrSource {
     /// The name of the beauty's channel group (empty for bare channels in an unnamed part).
     pub fn beauty_name(&self) -> &str {
         &self.groups[self.beauty].name
+    }
+
+    /// The compressed blocks that layer `part`'s channels other than the beauty's are read
+    /// and written from, once they were let go ([`ExrSource::release`]).
+    pub(crate) fn held(&self, part: usize) -> Option<&super::blocks::Compressed> {
+        let released = self.released.get(part).copied().unwrap_or(false);
+        self.compressed.as_deref().filter(|_| released)
+    }
+
+    /// Lets the decoded samples of every channel but the beauty's go, in the layers whose
+    /// compressed blocks were kept when the file was read: [`write()`] then writes them
+    /// back, the same bytes, from those blocks, which take the file's compressed size
+    /// rather than the samples'. [`crate::io::read_passes`] reads a pass from those blocks
+    /// too; anything else reading the decoded file afterwards finds those channels empty.
+    pub fn release(&mut self) {
+        let Some(compressed) = &self.compressed else {
+            return;
+        };
+        for (i, layer) in self.file.layer_data.iter_mut().enumerate() {
+            let kept = compressed.blocks.keys().any(|b| b.layer == i);
+            if !kept || self.released[i] {
+                continue;
+            }
+            for (ci, ch) in layer.channel_data.list.iter_mut().enumerate() {
+                let beauty =
+                    i == self.layer && (self.color.contains(&ci) || self.alpha == Some(ci));
+                if !beauty {
+                    ch.sample_data = match ch.sample_data {
+                        FlatSamples::F16(_) => FlatSamples::F16(Vec::new()),
+                        FlatSamples::F32(_) => FlatSamples::F32(Vec::new()),
+                        FlatSamples::U32(_) => FlatSamples::U32(Vec::new()),
+                    };
+                }
+            }
+            self.released[i] = true;
+        }
     }
 }
 
@@ -125,7 +167,7 @@ pub fn compression_name(c: Compression) -> &'static str {
     }
 }
 
-fn exr_err(e: exr::error::Error) -> Error {
+pub(crate) fn exr_err(e: exr::error::Error) -> Error {
     match e {
         exr::error::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
             Error::Decode("the file is truncated".into())
@@ -418,9 +460,29 @@ fn stored_bytes(meta: &exr::meta::MetaData) -> (u64, u64) {
     (stored, overhead)
 }
 
-/// What reading the file and writing it back takes, from its headers, with the beauty
-/// chosen as [`layers::beauty`] does (`layer` names it).
-fn footprint_of(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Footprint> {
+/// Per part of a file: whether reading it keeps its compressed blocks, for the channels
+/// other than the beauty's (chosen as [`layers::beauty`] does, `layer` naming it) to be
+/// let go and written back from them ([`ExrSource::release`]): where its compression is
+/// written back as it was and it has such channels.
+fn kept_parts(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Vec<bool>> {
+    let parts = part_views(meta);
+    let b = layers::beauty(&parts, &layers::groups(&parts), layer)?;
+    let beauty = b.color.len() + usize::from(b.alpha.is_some());
+    Ok(meta
+        .headers
+        .iter()
+        .enumerate()
+        .map(|(i, h)| written_as_read(h) && (i != b.part || h.channels.list.len() > beauty))
+        .collect())
+}
+
+/// What reading the file (`file_len` bytes) and writing it back takes, from its headers,
+/// with the beauty chosen as [`layers::beauty`] does (`layer` names it).
+fn footprint_of(
+    meta: &exr::meta::MetaData,
+    layer: Option<&str>,
+    file_len: u64,
+) -> Result<Footprint> {
     let (stored, overhead) = stored_bytes(meta);
     let parts = part_views(meta);
     let groups = layers::groups(&parts);
@@ -439,11 +501,33 @@ fn footprint_of(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Footp
     let (color_channels, has_alpha) = (b.color.len(), b.alpha.is_some());
     let planes = (color_channels + usize::from(has_alpha)) as u64;
     let beauty_f32 = planes.saturating_mul(4 * width as u64 * height as u64);
-    // Reading holds every channel as stored plus the float beauty planes; writing adds the
-    // blocks in flight (the beauty's samples go back to their stored type a line at a time,
-    // from the image's planes).
+    // the compressed blocks kept, at most the file's own bytes, and the samples of the
+    // parts they belong to (the beauty's own not among them)
+    let kept = kept_parts(meta, layer)?;
+    let blocks = if kept.iter().any(|&k| k) { file_len } else { 0 };
+    let mut kept_stored: u64 = 0;
+    for (i, h) in meta.headers.iter().enumerate().filter(|&(i, _)| kept[i]) {
+        let one = h.layer_size.0 as u64 * h.layer_size.1 as u64;
+        let all: u64 = h
+            .channels
+            .list
+            .iter()
+            .map(|c| c.sample_type.bytes_per_sample() as u64)
+            .sum();
+        kept_stored = kept_stored.saturating_add(one.saturating_mul(all));
+        if i == b.part {
+            kept_stored = kept_stored.saturating_sub(beauty_stored);
+        }
+    }
+    let held = (stored - beauty_stored.min(stored))
+        .saturating_add(beauty_f32)
+        .saturating_add(blocks);
+    // Reading holds every channel as stored plus the float beauty planes and the blocks
+    // kept; writing adds the blocks in flight (the beauty's samples go back to their stored
+    // type a line at a time, from the image's planes).
     let decoded_bytes = stored
         .saturating_add(beauty_f32)
+        .saturating_add(blocks)
         .saturating_add(overhead.saturating_mul(2));
     Ok(Footprint {
         width,
@@ -451,7 +535,8 @@ fn footprint_of(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Footp
         color_channels,
         has_alpha,
         decoded_bytes,
-        held_bytes: (stored - beauty_stored.min(stored)).saturating_add(beauty_f32),
+        held_bytes: held,
+        released_bytes: held.saturating_sub(kept_stored),
         write_bytes: overhead,
     })
 }
@@ -463,7 +548,13 @@ pub fn footprint(path: &Path) -> Result<Footprint> {
 
 /// [`footprint`] with the beauty named by `layer` (a channel group or part).
 pub fn footprint_layer(path: &Path, layer: Option<&str>) -> Result<Footprint> {
-    footprint_of(&read_meta(path)?, layer)
+    let meta = read_meta(path)?;
+    footprint_of(&meta, layer, file_len(path))
+}
+
+/// The length of the file at `path` (0 if it can't be read: reading it then fails).
+fn file_len(path: &Path) -> u64 {
+    std::fs::metadata(path).map_or(0, |m| m.len())
 }
 
 /// The headers of an EXR file, checked (see [`read_with`]): what `awam info` shows.
@@ -501,10 +592,26 @@ fn check_pixels(meta: &exr::meta::MetaData, limits: &Limits) -> Result<()> {
 pub fn read_layer(path: &Path, limits: &Limits, layer: Option<&str>) -> Result<Decoded> {
     let meta = read_meta(path)?;
     check_pixels(&meta, limits)?;
-    let fp = footprint_of(&meta, layer)?;
+    let fp = footprint_of(&meta, layer, file_len(path))?;
     limits.check(fp.decoded_bytes)?;
+    let kept = kept_parts(&meta, layer)?;
     drop(meta);
-    from_flat(decode(path)?, layer)
+    let file = File::open(path).map_err(|e| exr_err(e.into()))?;
+    let file = BufReader::with_capacity(super::BUFFER, file);
+    let keep = |i: usize, _: &exr::meta::header::Header| kept.get(i).copied().unwrap_or(false);
+    let (flat, compressed) = super::blocks::decode_keeping(file, keep).map_err(exr_err)?;
+    from_flat(flat, compressed, layer)
+}
+
+/// Whether a layer's compressed blocks can be written back as they were read: its
+/// compression is kept on writing (lossless for every channel) and is one.
+fn written_as_read(h: &exr::meta::header::Header) -> bool {
+    let c = h.compression;
+    c != Compression::Uncompressed
+        && h.channels
+            .list
+            .iter()
+            .all(|ch| c.is_lossless_for(ch.sample_type))
 }
 
 /// Every channel of every part of a file, as stored, for reading a render pass from a file
@@ -559,8 +666,12 @@ fn stored_type(s: &FlatSamples) -> exr::meta::attribute::SampleType {
     }
 }
 
-/// Takes the beauty planes out of a decoded EXR.
-fn from_flat(mut file: FlatImage, layer_name: Option<&str>) -> Result<Decoded> {
+/// Takes the beauty planes out of a decoded EXR, read with its `compressed` blocks.
+fn from_flat(
+    mut file: FlatImage,
+    compressed: super::blocks::Compressed,
+    layer_name: Option<&str>,
+) -> Result<Decoded> {
     let mut substitutions = Vec::new();
     for layer in file.layer_data.iter_mut() {
         // The exr crate writes the blocks of a random-order layer as they finish
@@ -619,6 +730,8 @@ fn from_flat(mut file: FlatImage, layer_name: Option<&str>) -> Result<Decoded> {
     let planes = color.iter().map(|&c| take(c)).collect::<Result<Vec<_>>>()?;
     let alpha_plane = alpha.map(&mut take).transpose()?;
     let image = Image::new(w, h, planes, alpha_plane, Transfer::Linear)?;
+    let released = vec![false; file.layer_data.len()];
+    let compressed = (!compressed.blocks.is_empty()).then(|| std::sync::Arc::new(compressed));
     Ok(Decoded {
         image,
         source: Source::Exr(Box::new(ExrSource {
@@ -628,6 +741,8 @@ fn from_flat(mut file: FlatImage, layer_name: Option<&str>) -> Result<Decoded> {
             alpha,
             types,
             substitutions,
+            compressed,
+            released,
             parts,
             groups,
             beauty: pick.group,
@@ -656,7 +771,7 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
     };
     let Some(src) = source else {
         let (file, given) = new_file(&img)?;
-        return write_file(path, &file, Some(&given));
+        return write_file(path, &file, Some(&given), None);
     };
     let layer = &mut src.file.layer_data[src.layer];
     // the source's beauty samples were taken out when it was read: every one of them must
@@ -685,7 +800,14 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
         layer: src.layer,
         planes,
     };
-    let result = write_file(path, &src.file, Some(&given));
+    let held = src
+        .compressed
+        .as_deref()
+        .map(|compressed| super::blocks::Held {
+            compressed,
+            layers: &src.released,
+        });
+    let result = write_file(path, &src.file, Some(&given), held.as_ref());
     let layer = &mut src.file.layer_data[src.layer];
     for (ci, p) in given.planes.iter().enumerate() {
         if p.is_some() {
@@ -695,10 +817,15 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
     result
 }
 
-fn write_file(path: &Path, file: &FlatImage, given: Option<&Given>) -> Result<()> {
+fn write_file(
+    path: &Path,
+    file: &FlatImage,
+    given: Option<&Given>,
+    held: Option<&super::blocks::Held>,
+) -> Result<()> {
     atomic::write_with_fixup(
         path,
-        |out| super::blocks::encode(file, given, out).map_err(exr_err),
+        |out| super::blocks::encode(file, given, held, out).map_err(exr_err),
         canonicalize_headers,
     )
 }

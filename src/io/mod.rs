@@ -114,6 +114,17 @@ pub enum Source {
     Exr(Box<exr::ExrSource>),
 }
 
+impl Source {
+    /// For an EXR, lets the decoded samples of the channels other than the beauty's go
+    /// where their compressed blocks were kept ([`exr::ExrSource::release`]); [`write()`]
+    /// writes the same bytes. Nothing for a PNG.
+    pub fn release(&mut self) {
+        if let Source::Exr(s) = self {
+            s.release();
+        }
+    }
+}
+
 /// An image read from a file, with what the file was.
 #[derive(Clone, Debug)]
 pub struct Decoded {
@@ -169,12 +180,17 @@ pub struct Footprint {
     /// Whether the beauty image has alpha.
     pub has_alpha: bool,
     /// Peak bytes [`read`] holds for the file (for an EXR every channel of every part as
-    /// stored, for a PNG the decoded buffer, plus the float planes of the beauty image),
-    /// plus what [`write()`] needs on top to write the same file back.
+    /// stored and the compressed blocks it keeps, at most the file's size, for a PNG the
+    /// decoded buffer, plus the float planes of the beauty image), plus what [`write()`]
+    /// needs on top to write the same file back.
     pub decoded_bytes: u64,
     /// What [`read`] still holds once it is done: the beauty as float planes, and for an
-    /// EXR every other channel as stored.
+    /// EXR every other channel as stored and the compressed blocks kept.
     pub held_bytes: u64,
+    /// [`Footprint::held_bytes`] once the channels other than the beauty's are let go
+    /// ([`Source::release`]): the beauty as float planes, the compressed blocks kept for
+    /// those channels, and the channels of the parts that keep none, as stored.
+    pub released_bytes: u64,
     /// What [`write()`] needs beyond the image it is given and what [`read`] still holds:
     /// the blocks (or stream) in flight, and for a PNG the image converted to its samples.
     pub write_bytes: u64,

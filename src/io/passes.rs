@@ -32,7 +32,8 @@
 //! `room_seq` fixture (docs/algorithm.md 5.1). Non-finite vectors become no motion, with a
 //! note; the pass is read only for temporal filtering.
 
-use super::exr::{flat_views, read_all};
+use super::blocks::{channels_from_blocks, Compressed};
+use super::exr::{exr_err, flat_views, read_all};
 use super::layers::{self, Group, PartView, ALBEDO_NAMES, DEPTH_NAMES, MOTION_NAMES, NORMAL_NAMES};
 use super::{check_input, Decoded, Format, Limits, Source};
 use crate::error::{Error, Result};
@@ -271,7 +272,13 @@ pub fn read_passes(decoded: &Decoded, spec: &PassSpec, limits: &Limits) -> Resul
             PassSource::Off => None,
             PassSource::Auto => match &decoded.source {
                 Source::Exr(s) => match auto_group(kind, &s.parts, &s.groups, Some(s.beauty)) {
-                    Some(g) => Some(from_group(kind, &s.file, &s.groups[g], None)?),
+                    Some(g) => Some(from_group(
+                        kind,
+                        &s.file,
+                        s.held(s.groups[g].part),
+                        &s.groups[g],
+                        None,
+                    )?),
                     None => {
                         if let Some(g) = auto_unusable(kind, &s.groups, Some(s.beauty)) {
                             out.notes.push(unusable_note(kind, &s.groups[g]));
@@ -284,7 +291,13 @@ pub fn read_passes(decoded: &Decoded, spec: &PassSpec, limits: &Limits) -> Resul
             PassSource::Group(q) => match &decoded.source {
                 Source::Exr(s) => {
                     let g = named_group(kind, q, &s.parts, &s.groups, Some(s.beauty))?;
-                    Some(from_group(kind, &s.file, &s.groups[g], None)?)
+                    Some(from_group(
+                        kind,
+                        &s.file,
+                        s.held(s.groups[g].part),
+                        &s.groups[g],
+                        None,
+                    )?)
                 }
                 Source::Png { .. } => {
                     return Err(Error::Mismatch(format!(
@@ -477,9 +490,13 @@ fn named_group(
 }
 
 /// Copies a group's channels out of a decoded file as float planes.
+///
+/// `held` is given where the decoded samples of the group's part were let go
+/// ([`super::exr::ExrSource::release`]): the planes come from its compressed blocks.
 fn from_group(
     kind: PassKind,
     file: &exr::image::FlatImage,
+    held: Option<&Compressed>,
     group: &Group,
     path: Option<&Path>,
 ) -> Result<Raw> {
@@ -500,7 +517,7 @@ fn from_group(
         group.display()
     };
     let mut planes = Vec::with_capacity(idx.len());
-    for i in idx {
+    for &i in &idx {
         let ch = &layer.channel_data.list[i];
         if ch.sampling != exr::math::Vec2(1, 1) {
             return Err(Error::Unsupported(format!(
@@ -510,8 +527,6 @@ fn from_group(
             )));
         }
         planes.push(match &ch.sample_data {
-            FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
-            FlatSamples::F32(v) => v.clone(),
             FlatSamples::U32(_) => {
                 return Err(Error::Unsupported(format!(
                     "32-bit integer channel {} as the {} pass",
@@ -519,7 +534,13 @@ fn from_group(
                     kind.name()
                 )))
             }
+            _ if held.is_some() => Vec::new(),
+            FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
+            FlatSamples::F32(v) => v.clone(),
         });
+    }
+    if let Some(held) = held {
+        planes = channels_from_blocks(held, group.part, &idx).map_err(exr_err)?;
     }
     Ok(Raw {
         planes,
@@ -600,7 +621,7 @@ fn from_file(kind: PassKind, path: &Path, limits: &Limits) -> Result<Raw> {
                         layers::list(&groups)
                     ))
                 })?;
-            let mut raw = from_group(kind, &file, &groups[pick], Some(path))?;
+            let mut raw = from_group(kind, &file, None, &groups[pick], Some(path))?;
             if groups.len() == 1 {
                 raw.used.group = String::new();
             }

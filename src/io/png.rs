@@ -53,6 +53,7 @@ fn footprint_of(decoder: &PngDecoder<BufReader<File>>) -> Footprint {
         has_alpha: color.has_alpha(),
         decoded_bytes,
         held_bytes: planes,
+        released_bytes: planes,
         write_bytes: decoded_bytes - raw - planes,
     }
 }
