@@ -96,11 +96,17 @@ fn nothing_to_filter(input: &Image) -> Option<Denoised> {
     })
 }
 
-/// [`denoise_guided`] of an `input` it may let go, with the same output: the default
-/// preset frees the input's colour planes as soon as it has made its working planes from
-/// them, a frame less at its peak (the paper preset reads the input to its last stage).
-/// For a caller that does not need the input after filtering it, as the command line.
-pub fn denoise_owned(input: Image, guides: &Guides, params: &Params) -> Result<Denoised> {
+/// [`denoise_guided`] of an `input` and `guides` it may let go, with the same output: the
+/// default preset frees the input's colour planes as soon as it has made its working
+/// planes from them, a frame less at its peak, and the guides once it has made its
+/// feature planes from them (the paper preset reads the input to its last stage). For a
+/// caller that does not need them after filtering, as the command line.
+pub fn denoise_owned(input: Image, guides: Guides, params: &Params) -> Result<Denoised> {
+    owned(input, std::borrow::Cow::Owned(guides), params)
+}
+
+/// [`denoise_owned`] with guides lent or given.
+fn owned(input: Image, guides: std::borrow::Cow<Guides>, params: &Params) -> Result<Denoised> {
     params.validate()?;
     guides.check(input.width, input.height)?;
     if let Some(empty) = nothing_to_filter(&input) {
@@ -159,7 +165,7 @@ fn in_bands(
     if rows >= image.height || image.pixels() == 0 {
         return match input {
             bands::Frame::Lent(image) => denoise_guided(image, guides, params),
-            bands::Frame::Given(image) => denoise_owned(image, guides, params),
+            bands::Frame::Given(image) => owned(image, std::borrow::Cow::Borrowed(guides), params),
         };
     }
     match params.preset {

@@ -214,7 +214,7 @@ fn an_image_given_to_the_filter_comes_out_as_one_lent_to_it() {
             (Params::PAPER, "paper"),
         ] {
             let lent = awam::denoise_guided(img, guides, &p).unwrap();
-            let given = awam::denoise_owned(img.clone(), guides, &p).unwrap();
+            let given = awam::denoise_owned(img.clone(), guides.clone(), &p).unwrap();
             assert_same(&given, &lent, &format!("{what}, {preset}"));
         }
     }

@@ -374,7 +374,7 @@ fn an_image_of_no_pixels_comes_back_as_it_is_from_every_method() {
         let what = format!("{w}x{h}");
         for p in [awam::Params::DEFAULT, awam::Params::PAPER] {
             let lent = awam::denoise(&image, &p).unwrap();
-            let given = awam::denoise_owned(image.clone(), &awam::Guides::NONE, &p).unwrap();
+            let given = awam::denoise_owned(image.clone(), awam::Guides::NONE, &p).unwrap();
             let banded = awam::denoise_in_bands_owned(image.clone(), &awam::Guides::NONE, &p, 1);
             for out in [lent, given, banded.unwrap()] {
                 assert_eq!((out.image.width, out.image.height), (w, h), "{what}");

@@ -463,6 +463,9 @@ fn load(
         io::Passes::default()
     };
     notes.extend(passes.notes.iter().cloned());
+    // depth is read to be reported (`--json`); no filter reads its plane
+    let mut passes = passes;
+    passes.depth = None;
     Ok(Loaded {
         decoded,
         passes,
@@ -556,7 +559,6 @@ fn run_job(
     };
     let result = (|| -> anyhow::Result<Outcome> {
         let mut loaded = load(&job.item, method, args, read_limits)?;
-        let guides = &loaded.passes.guides;
         // AWAM-MC is given the input, which it frees once it has read it (whole) or takes
         // the result in (in bands): a frame less at the peak; the output's size stays
         let take = |decoded: &mut crate::Image| {
@@ -575,10 +577,12 @@ fn run_job(
                     "filtered in bands of {rows} rows to fit the memory limit (the same output, more time)"
                 ));
                 let image = take(&mut loaded.decoded.image);
-                crate::denoise_in_bands_owned(image, guides, params, rows)?
+                crate::denoise_in_bands_owned(image, &loaded.passes.guides, params, rows)?
             }
             (Method::Awam(params), _) => {
                 let image = take(&mut loaded.decoded.image);
+                // and the passes, which it frees once it has made its own planes from them
+                let guides = std::mem::take(&mut loaded.passes.guides);
                 crate::denoise_owned(image, guides, params)?
             }
             (baseline, _) => {

@@ -92,11 +92,18 @@ pub(crate) fn run(input: &Image, guides: &Guides, p: &Params) -> Result<Denoised
 }
 
 /// [`run`] of an `input` it may let go: its colour planes are freed as soon as the working
-/// planes are made from them, so that the stages after hold a frame less. The same output.
-pub(crate) fn run_owned(mut input: Image, guides: &Guides, p: &Params) -> Result<Denoised> {
+/// planes are made from them, so that the stages after hold a frame less, and `guides`,
+/// where they are given, once the feature planes are made from them. The same output.
+pub(crate) fn run_owned(
+    mut input: Image,
+    guides: std::borrow::Cow<Guides>,
+    p: &Params,
+) -> Result<Denoised> {
     let (space, entered) = enter(&input, p, None)?;
     input.color = Vec::new();
-    let frame = prepare_working(space, entered, guides, p, false, None)?;
+    let frame = prepare_working(space, entered, &guides, p, false, None)?;
+    // the second pass reads the feature planes, not the guides
+    drop(guides);
     finish(&input, Held::Given(Box::new(frame)), p)
 }
 
