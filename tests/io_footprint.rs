@@ -32,12 +32,15 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// Bytes allocated at the peak of reading `path` and writing it back, above what was
-/// allocated before.
-fn measured_peak(path: &Path, out: &Path) -> u64 {
+/// Bytes allocated at the peak of reading `path` (whole, or for the passes of `decode`,
+/// [`io::read_for`]) and writing it back, above what was allocated before.
+fn measured_peak(path: &Path, out: &Path, decode: Option<&io::PassSpec>) -> u64 {
     let base = CURRENT.load(Ordering::SeqCst);
     PEAK.store(base, Ordering::SeqCst);
-    let mut decoded = io::read(path, u64::MAX).unwrap();
+    let mut decoded = match decode {
+        None => io::read(path, u64::MAX).unwrap(),
+        Some(spec) => io::read_for(path, &io::Limits::new(u64::MAX, u64::MAX), None, spec).unwrap(),
+    };
     io::write(out, &decoded.image.clone(), Some(&mut decoded.source)).unwrap();
     drop(decoded);
     (PEAK.load(Ordering::SeqCst) - base) as u64
@@ -82,7 +85,7 @@ fn the_footprint_bounds_the_real_peak_of_read_and_write() {
         640,
         360,
         true,
-        &["albedo.R", "albedo.G", "albedo.B", "Z"],
+        &["albedo.R", "albedo.G", "albedo.B", "Z", "crypto.R"],
         Compression::ZIP16,
     );
     files.push(p);
@@ -108,26 +111,49 @@ fn the_footprint_bounds_the_real_peak_of_read_and_write() {
         .unwrap();
     files.push(p);
     for f in &files {
-        let fp = io::footprint(f).unwrap();
-        let out = d
-            .path()
-            .join(format!("out-{}", f.file_name().unwrap().to_string_lossy()));
-        // The image clone in `measured_peak` is the caller's, not the footprint's.
-        let clone =
-            (fp.width * fp.height * (fp.color_channels + usize::from(fp.has_alpha)) * 4) as u64;
-        let peak = measured_peak(f, &out) - clone;
-        eprintln!(
-            "{}: footprint {} bytes, measured peak {} bytes ({:.2}x)",
-            f.display(),
-            fp.decoded_bytes,
-            peak,
-            fp.decoded_bytes as f64 / peak as f64
-        );
-        assert!(
-            peak <= fp.decoded_bytes,
-            "{}: measured {peak} > footprint {}",
-            f.display(),
-            fp.decoded_bytes
-        );
+        let ways = [
+            ("whole", None),
+            ("for no pass", Some(&io::PassSpec::NONE)),
+            ("for the passes", Some(&io::PassSpec::AUTO)),
+        ];
+        for (how, decode) in ways {
+            let fp = match decode {
+                None => io::footprint(f).unwrap(),
+                Some(spec) => io::footprint_for(f, None, spec).unwrap(),
+            };
+            let out = d
+                .path()
+                .join(format!("out-{}", f.file_name().unwrap().to_string_lossy()));
+            // The image clone in `measured_peak` is the caller's, not the footprint's.
+            let clone =
+                (fp.width * fp.height * (fp.color_channels + usize::from(fp.has_alpha)) * 4) as u64;
+            let peak = measured_peak(f, &out, decode) - clone;
+            eprintln!(
+                "{} {how}: footprint {} bytes, measured peak {} bytes ({:.2}x)",
+                f.display(),
+                fp.decoded_bytes,
+                peak,
+                fp.decoded_bytes as f64 / peak as f64
+            );
+            assert!(
+                peak <= fp.decoded_bytes,
+                "{} {how}: measured {peak} > footprint {}",
+                f.display(),
+                fp.decoded_bytes
+            );
+        }
     }
+    // of the half-float ZIP frame, whose blocks are kept, reading for the passes decodes
+    // all but the Cryptomatte channel, and for no pass the beauty alone
+    let half = d.path().join("half.exr");
+    let whole = io::footprint(&half).unwrap().decoded_bytes;
+    let passes = io::footprint_for(&half, None, &io::PassSpec::AUTO)
+        .unwrap()
+        .decoded_bytes;
+    let beauty = io::footprint_for(&half, None, &io::PassSpec::NONE)
+        .unwrap()
+        .decoded_bytes;
+    let plane = 640 * 360 * 2;
+    assert_eq!(whole - passes, plane as u64, "crypto.R");
+    assert_eq!(passes - beauty, 4 * plane as u64, "albedo and Z");
 }

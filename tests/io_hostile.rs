@@ -903,7 +903,7 @@ fn parts_file(path: &Path, mut layers: Vec<Layer<AnyChannels<FlatSamples>>>) {
 }
 
 #[test]
-fn channels_let_go_after_reading_are_written_and_read_back_from_the_blocks_the_same() {
+fn channels_not_decoded_or_let_go_are_written_and_read_back_from_the_blocks_the_same() {
     let d = tmp();
     let with = |mut l: Layer<AnyChannels<FlatSamples>>, blocks: Blocks, order: LineOrder| {
         l.encoding.blocks = blocks;
@@ -1009,9 +1009,23 @@ fn channels_let_go_after_reading_are_written_and_read_back_from_the_blocks_the_s
         normal_range: io::NormalRange::Signed,
         ..io::PassSpec::AUTO
     };
+    // the normal group read as an albedo too: two passes sharing their channels
+    let shared = io::PassSpec {
+        albedo: io::PassSource::Group("normal".into()),
+        ..spec.clone()
+    };
+    let no_normal = io::PassSpec {
+        normal: io::PassSource::Off,
+        ..spec.clone()
+    };
     for (what, src) in &files {
-        let write = |release: bool| -> (Vec<u8>, io::Passes) {
-            let mut decoded = io::read(src, u64::MAX).unwrap();
+        // read whole (`read_for` None), or with only the channels of `decode`'s passes
+        // decoded; `release` lets the other channels go before the passes are read
+        let write = |decode: Option<&io::PassSpec>, release: bool, passes: &io::PassSpec| {
+            let mut decoded = match decode {
+                None => io::read(src, u64::MAX).unwrap(),
+                Some(decode) => io::read_for(src, &limits, None, decode).unwrap(),
+            };
             // the beauty changed, as a filter changes it
             let mut image = decoded.image.clone();
             image
@@ -1022,20 +1036,46 @@ fn channels_let_go_after_reading_are_written_and_read_back_from_the_blocks_the_s
             if release {
                 decoded.source.release();
             }
-            // the passes are read from the blocks where their channels were let go
-            let passes = io::read_passes(&decoded, &spec, &limits).unwrap();
-            let out = d.path().join(format!("out-{release}.exr"));
+            // the passes are read from the blocks where their channels were let go or
+            // never decoded
+            let passes = io::read_passes(&decoded, passes, &limits).unwrap();
+            decoded.source.release();
+            let out = d.path().join("out.exr");
             io::write(&out, &image, Some(&mut decoded.source)).unwrap();
             (fs::read(&out).unwrap(), passes)
         };
-        let (kept, kept_passes) = write(false);
-        let (released, released_passes) = write(true);
-        assert!(kept == released, "{what}: the bytes differ");
-        assert!(kept_passes == released_passes, "{what}: the passes differ");
+        let (whole, whole_passes) = write(None, false, &spec);
+        let ways = [
+            ("let go after reading", None, true),
+            ("passes decoded", Some(&spec), false),
+            ("no pass decoded", Some(&io::PassSpec::NONE), false),
+            ("the normal from the blocks", Some(&no_normal), false),
+        ];
+        for (how, decode, release) in ways {
+            let (bytes, passes) = write(decode, release, &spec);
+            assert!(bytes == whole, "{what}, {how}: the bytes differ");
+            assert!(passes == whole_passes, "{what}, {how}: the passes differ");
+        }
         // the cases with passes have them
         if what.contains("parts") || what.contains("tiles") || what.contains("room") {
-            assert!(kept_passes.guides.normal.is_some(), "{what}: no normal");
-            assert!(kept_passes.depth.is_some(), "{what}: no depth");
+            assert!(whole_passes.guides.normal.is_some(), "{what}: no normal");
+            assert!(whole_passes.depth.is_some(), "{what}: no depth");
+        }
+        if what.contains("parts") || what.contains("tiles") {
+            let (_, expected) = write(None, false, &shared);
+            for decode in [&shared, &io::PassSpec::NONE] {
+                let (bytes, passes) = write(Some(decode), false, &shared);
+                assert!(bytes == whole, "{what}, shared channels: the bytes differ");
+                assert!(
+                    passes == expected,
+                    "{what}, shared channels: the passes differ"
+                );
+            }
+            let guides = &expected.guides;
+            assert_eq!(
+                guides.albedo, guides.normal,
+                "{what}: not the same channels"
+            );
         }
     }
 }

@@ -10,18 +10,25 @@
 
 use super::exr::SampleType;
 use exr::block::chunk::Chunk;
+use exr::block::chunk::TileCoordinates;
 use exr::block::lines::LineIndex;
+use exr::block::lines::LineRef;
 use exr::block::reader::ChunksReader;
 use exr::block::writer::ChunksWriter;
 use exr::block::{BlockIndex, UncompressedBlock};
 use exr::error::{Result, UnitResult};
+use exr::image::read::any_channels::{ReadAnyChannels, ReadSamples, SamplesReader};
 use exr::image::read::image::{LayersReader, ReadLayers};
+use exr::image::read::layers::ReadChannels;
+use exr::image::read::samples::{FlatSamplesReader, ReadFlatSamples};
 use exr::image::write::layers::{LayersWriter, WritableLayers};
 use exr::image::write::samples::{SamplesWriter, WritableSamples};
 use exr::image::FlatImage;
+use exr::meta::attribute::ChannelDescription;
 use exr::meta::header::Header;
 use exr::meta::MetaData;
-use exr::prelude::{f16, ReadChannels};
+use exr::prelude::{f16, FlatSamples};
+use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Read, Seek, Write};
 use std::sync::Mutex;
@@ -44,21 +51,28 @@ pub(crate) struct Compressed {
     pub(crate) blocks: HashMap<BlockIndex, Chunk>,
 }
 
-/// Decodes every layer, channel and attribute of the file at its largest resolution level,
-/// as `exr::prelude::read()...all_layers().all_attributes().pedantic()` does; with the
-/// compressed blocks, as read, of the layers for which `keep` of their index and header
-/// says so.
+/// Per layer of a file, how [`decode_keeping`] reads it: `None` decodes every channel and
+/// keeps no block; `Some(channels)` keeps the layer's compressed blocks and decodes only
+/// the channels marked (per channel, in its list's order), leaving the others an empty
+/// list of their type. Layers past its end are read as `None`.
+pub(crate) type Plan = [Option<Vec<bool>>];
+
+/// Decodes every layer and attribute of the file at its largest resolution level, as
+/// `exr::prelude::read()...all_layers().all_attributes().pedantic()` does, every channel
+/// or those `plan` names, with the compressed blocks, as read, of the layers `plan` keeps.
 pub(crate) fn decode_keeping(
     file: impl Read + Seek + Send,
-    keep: impl Fn(usize, &Header) -> bool,
+    plan: &Plan,
 ) -> Result<(FlatImage, Compressed)> {
     let pedantic = true;
     let chunks = exr::block::read(file, pedantic)?;
-    let template = exr::prelude::read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .all_layers();
+    let template = ReadAnyChannels {
+        read_samples: Chosen {
+            plan,
+            next: Cell::new((0, 0)),
+        },
+    }
+    .all_layers();
     let mut layers = template.create_layers_reader(chunks.headers())?;
     let attributes = chunks
         .headers()
@@ -70,11 +84,8 @@ pub(crate) fn decode_keeping(
         layers.filter_block(meta, tile, block)
     })?;
     let meta = chunks.meta_data().clone();
-    let keeps: Vec<bool> = meta
-        .headers
-        .iter()
-        .enumerate()
-        .map(|(i, h)| keep(i, h))
+    let keeps: Vec<bool> = (0..meta.headers.len())
+        .map(|i| matches!(plan.get(i), Some(Some(_))))
         .collect();
     let mut blocks = HashMap::new();
     in_order(
@@ -104,7 +115,91 @@ pub(crate) fn decode_keeping(
 
 /// [`decode_keeping`] with no compressed block kept.
 pub(crate) fn decode(file: impl Read + Seek + Send) -> Result<FlatImage> {
-    Ok(decode_keeping(file, |_, _| false)?.0)
+    Ok(decode_keeping(file, &[])?.0)
+}
+
+/// The exr crate's flat samples reader for the channels a [`Plan`] decodes, and none for
+/// the others. The crate asks for one reader per channel, layer after layer in the file's
+/// order, each channel in its list's order: `next` is the layer and channel asked for
+/// next, checked against the header and channel it is asked with.
+struct Chosen<'p> {
+    plan: &'p Plan,
+    next: Cell<(usize, usize)>,
+}
+
+/// A channel's samples being read, or an empty list of its type for one not decoded.
+enum ChosenReader {
+    Read(FlatSamplesReader),
+    Skip(FlatSamples),
+}
+
+impl ReadSamples for Chosen<'_> {
+    type Reader = ChosenReader;
+
+    fn create_sample_reader(
+        &self,
+        header: &Header,
+        channel: &ChannelDescription,
+    ) -> Result<ChosenReader> {
+        let list = &header.channels.list;
+        let (layer, index) = self.next.get();
+        if list.get(index) != Some(channel) {
+            return Err(exr::error::Error::Invalid(
+                "channels asked for out of the file's order".into(),
+            ));
+        }
+        self.next.set(if index + 1 == list.len() {
+            (layer + 1, 0)
+        } else {
+            (layer, index + 1)
+        });
+        let read = match self.plan.get(layer) {
+            Some(Some(chosen)) => {
+                if chosen.len() != list.len() {
+                    return Err(exr::error::Error::Invalid(
+                        "a plan for another layer's channels".into(),
+                    ));
+                }
+                chosen[index]
+            }
+            _ => true,
+        };
+        Ok(if read {
+            ChosenReader::Read(ReadFlatSamples.create_sample_reader(header, channel)?)
+        } else {
+            ChosenReader::Skip(match channel.sample_type {
+                exr::meta::attribute::SampleType::F16 => FlatSamples::F16(Vec::new()),
+                exr::meta::attribute::SampleType::F32 => FlatSamples::F32(Vec::new()),
+                exr::meta::attribute::SampleType::U32 => FlatSamples::U32(Vec::new()),
+            })
+        })
+    }
+}
+
+impl SamplesReader for ChosenReader {
+    type Samples = FlatSamples;
+
+    fn filter_block(&self, tile: TileCoordinates) -> bool {
+        match self {
+            ChosenReader::Read(r) => r.filter_block(tile),
+            // the largest level, as the flat reader takes
+            ChosenReader::Skip(_) => tile.level_index == exr::math::Vec2(0, 0),
+        }
+    }
+
+    fn read_line(&mut self, line: LineRef<'_>) -> UnitResult {
+        match self {
+            ChosenReader::Read(r) => r.read_line(line),
+            ChosenReader::Skip(_) => Ok(()),
+        }
+    }
+
+    fn into_samples(self) -> FlatSamples {
+        match self {
+            ChosenReader::Read(r) => r.into_samples(),
+            ChosenReader::Skip(s) => s,
+        }
+    }
 }
 
 /// Layers whose channels other than the given ones ([`Given`]) stand empty in the file

@@ -12,6 +12,7 @@
 
 use super::blocks::Given;
 use super::layers::{self, Group, PartView};
+use super::passes::PassSpec;
 use super::{atomic, check_size, Decoded, Footprint, Limits, Source};
 use crate::error::{Error, Result};
 use crate::image::{Image, Transfer};
@@ -50,6 +51,11 @@ pub struct ExrSource {
     /// The compressed blocks, as read, of the layers whose compression is written back
     /// unchanged (and is not `Uncompressed`, where they would be as large as the samples).
     compressed: Option<std::sync::Arc<super::blocks::Compressed>>,
+    /// Per layer: its blocks are in `compressed`.
+    kept: Vec<bool>,
+    /// Per layer, per channel: its samples are decoded (else an empty list, the channel
+    /// held only as the blocks of a kept layer).
+    decoded: Vec<Vec<bool>>,
     /// Per layer: its channels other than the beauty's were let go ([`ExrSource::release`])
     /// and are written back from `compressed`.
     released: Vec<bool>,
@@ -87,11 +93,39 @@ impl ExrSource {
         &self.groups[self.beauty].name
     }
 
-    /// The compressed blocks that layer `part`'s channels other than the beauty's are read
-    /// and written from, once they were let go ([`ExrSource::release`]).
+    /// The compressed blocks of layer `part`, if they were kept: what its channels that are
+    /// not decoded ([`ExrSource::has_samples`]) are read and written from.
     pub(crate) fn held(&self, part: usize) -> Option<&super::blocks::Compressed> {
-        let released = self.released.get(part).copied().unwrap_or(false);
-        self.compressed.as_deref().filter(|_| released)
+        let kept = self.kept.get(part).copied().unwrap_or(false);
+        self.compressed.as_deref().filter(|_| kept)
+    }
+
+    /// The beauty's plane that channel `channel` of layer `part` was read into, if it is
+    /// one of the beauty's (its samples are then no longer in the file): in `image`, the
+    /// image read with this source.
+    pub(crate) fn beauty_plane<'i>(
+        &self,
+        image: &'i Image,
+        part: usize,
+        channel: usize,
+    ) -> Option<&'i [f32]> {
+        if part != self.layer {
+            return None;
+        }
+        match self.color.iter().position(|&c| c == channel) {
+            Some(k) => image.color.get(k).map(Vec::as_slice),
+            None if self.alpha == Some(channel) => image.alpha.as_deref(),
+            None => None,
+        }
+    }
+
+    /// Whether channel `channel` of layer `part` has its samples decoded.
+    pub(crate) fn has_samples(&self, part: usize, channel: usize) -> bool {
+        self.decoded
+            .get(part)
+            .and_then(|d| d.get(channel))
+            .copied()
+            .unwrap_or(false)
     }
 
     /// Lets the decoded samples of every channel but the beauty's go, in the layers whose
@@ -100,12 +134,8 @@ impl ExrSource {
     /// rather than the samples'. [`crate::io::read_passes`] reads a pass from those blocks
     /// too; anything else reading the decoded file afterwards finds those channels empty.
     pub fn release(&mut self) {
-        let Some(compressed) = &self.compressed else {
-            return;
-        };
         for (i, layer) in self.file.layer_data.iter_mut().enumerate() {
-            let kept = compressed.blocks.keys().any(|b| b.layer == i);
-            if !kept || self.released[i] {
+            if !self.kept[i] {
                 continue;
             }
             for (ci, ch) in layer.channel_data.list.iter_mut().enumerate() {
@@ -117,6 +147,7 @@ impl ExrSource {
                         FlatSamples::F32(_) => FlatSamples::F32(Vec::new()),
                         FlatSamples::U32(_) => FlatSamples::U32(Vec::new()),
                     };
+                    self.decoded[i][ci] = false;
                 }
             }
             self.released[i] = true;
@@ -461,28 +492,38 @@ fn stored_bytes(meta: &exr::meta::MetaData) -> (u64, u64) {
 }
 
 /// Per part of a file: whether reading it keeps its compressed blocks, for the channels
-/// other than the beauty's (chosen as [`layers::beauty`] does, `layer` naming it) to be
-/// let go and written back from them ([`ExrSource::release`]): where its compression is
+/// other than the beauty's (`b`) to be let go and written back from them ([`ExrSource::release`]): where its compression is
 /// written back as it was and it has such channels.
-fn kept_parts(meta: &exr::meta::MetaData, layer: Option<&str>) -> Result<Vec<bool>> {
-    let parts = part_views(meta);
-    let b = layers::beauty(&parts, &layers::groups(&parts), layer)?;
+fn kept_parts(meta: &exr::meta::MetaData, b: &layers::Beauty) -> Vec<bool> {
     let beauty = b.color.len() + usize::from(b.alpha.is_some());
-    Ok(meta
-        .headers
+    meta.headers
         .iter()
         .enumerate()
         .map(|(i, h)| written_as_read(h) && (i != b.part || h.channels.list.len() > beauty))
-        .collect())
+        .collect()
+}
+
+/// Which channels reading decodes in the parts whose compressed blocks are kept
+/// ([`kept_parts`]); every other part's are decoded whole.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Decode<'a> {
+    /// Every channel.
+    All,
+    /// The beauty's and those of the passes `spec` reads from the file's channel groups
+    /// ([`super::passes::input_channels`]); the others are held only as those blocks.
+    Passes(&'a PassSpec),
 }
 
 /// What reading the file (`file_len` bytes) and writing it back takes, from its headers,
-/// with the beauty chosen as [`layers::beauty`] does (`layer` names it).
+/// with the beauty chosen as [`layers::beauty`] does (`layer` names it), and how each part
+/// is read ([`super::blocks::Plan`]: which keep their compressed blocks, [`kept_parts`],
+/// and which of their channels are decoded, `decode`).
 fn footprint_of(
     meta: &exr::meta::MetaData,
     layer: Option<&str>,
     file_len: u64,
-) -> Result<Footprint> {
+    decode: Decode,
+) -> Result<(Footprint, Vec<Option<Vec<bool>>>)> {
     let (stored, overhead) = stored_bytes(meta);
     let parts = part_views(meta);
     let groups = layers::groups(&parts);
@@ -501,44 +542,65 @@ fn footprint_of(
     let (color_channels, has_alpha) = (b.color.len(), b.alpha.is_some());
     let planes = (color_channels + usize::from(has_alpha)) as u64;
     let beauty_f32 = planes.saturating_mul(4 * width as u64 * height as u64);
+    let is_beauty =
+        |part: usize, c: usize| part == b.part && (b.color.contains(&c) || b.alpha == Some(c));
+    let kept = kept_parts(meta, &b);
+    let passes = match decode {
+        Decode::All => Vec::new(),
+        Decode::Passes(spec) => super::passes::input_channels(spec, &parts, &groups, b.group),
+    };
+    let plan: Vec<Option<Vec<bool>>> = meta
+        .headers
+        .iter()
+        .enumerate()
+        .map(|(i, h)| {
+            kept[i].then(|| {
+                (0..h.channels.list.len())
+                    .map(|c| {
+                        matches!(decode, Decode::All) || is_beauty(i, c) || passes.contains(&(i, c))
+                    })
+                    .collect()
+            })
+        })
+        .collect();
     // the compressed blocks kept, at most the file's own bytes, and the samples of the
-    // parts they belong to (the beauty's own not among them)
-    let kept = kept_parts(meta, layer)?;
+    // parts they belong to (the beauty's own not among them), decoded or not
     let blocks = if kept.iter().any(|&k| k) { file_len } else { 0 };
-    let mut kept_stored: u64 = 0;
-    for (i, h) in meta.headers.iter().enumerate().filter(|&(i, _)| kept[i]) {
+    let (mut kept_decoded, mut kept_skipped) = (0u64, 0u64);
+    for (i, h) in meta.headers.iter().enumerate() {
+        let Some(decoded) = &plan[i] else { continue };
         let one = h.layer_size.0 as u64 * h.layer_size.1 as u64;
-        let all: u64 = h
-            .channels
-            .list
-            .iter()
-            .map(|c| c.sample_type.bytes_per_sample() as u64)
-            .sum();
-        kept_stored = kept_stored.saturating_add(one.saturating_mul(all));
-        if i == b.part {
-            kept_stored = kept_stored.saturating_sub(beauty_stored);
+        for (c, ch) in h.channels.list.iter().enumerate() {
+            let bytes = one.saturating_mul(ch.sample_type.bytes_per_sample() as u64);
+            match (is_beauty(i, c), decoded[c]) {
+                (true, _) => {}
+                (false, true) => kept_decoded = kept_decoded.saturating_add(bytes),
+                (false, false) => kept_skipped = kept_skipped.saturating_add(bytes),
+            }
         }
     }
+    let stored = stored.saturating_sub(kept_skipped);
     let held = (stored - beauty_stored.min(stored))
         .saturating_add(beauty_f32)
         .saturating_add(blocks);
-    // Reading holds every channel as stored plus the float beauty planes and the blocks
-    // kept; writing adds the blocks in flight (the beauty's samples go back to their stored
-    // type a line at a time, from the image's planes).
+    // Reading holds every channel it decodes as stored plus the float beauty planes and
+    // the blocks kept; writing adds the blocks in flight (the beauty's samples go back to
+    // their stored type a line at a time, from the image's planes).
     let decoded_bytes = stored
         .saturating_add(beauty_f32)
         .saturating_add(blocks)
         .saturating_add(overhead.saturating_mul(2));
-    Ok(Footprint {
+    let fp = Footprint {
         width,
         height,
         color_channels,
         has_alpha,
         decoded_bytes,
         held_bytes: held,
-        released_bytes: held.saturating_sub(kept_stored),
+        released_bytes: held.saturating_sub(kept_decoded),
         write_bytes: overhead,
-    })
+    };
+    Ok((fp, plan))
 }
 
 /// The memory `read` and `write` need for an EXR file, from its headers.
@@ -548,8 +610,17 @@ pub fn footprint(path: &Path) -> Result<Footprint> {
 
 /// [`footprint`] with the beauty named by `layer` (a channel group or part).
 pub fn footprint_layer(path: &Path, layer: Option<&str>) -> Result<Footprint> {
+    footprint_planned(path, layer, Decode::All)
+}
+
+/// [`footprint_layer`] for reading as `decode` says ([`read_planned`]).
+pub(crate) fn footprint_planned(
+    path: &Path,
+    layer: Option<&str>,
+    decode: Decode,
+) -> Result<Footprint> {
     let meta = read_meta(path)?;
-    footprint_of(&meta, layer, file_len(path))
+    footprint_of(&meta, layer, file_len(path), decode).map(|(fp, _)| fp)
 }
 
 /// The length of the file at `path` (0 if it can't be read: reading it then fails).
@@ -590,17 +661,27 @@ fn check_pixels(meta: &exr::meta::MetaData, limits: &Limits) -> Result<()> {
 /// by the rules of [`super::layers`]), refusing before any pixel is decoded when it exceeds
 /// `limits`.
 pub fn read_layer(path: &Path, limits: &Limits, layer: Option<&str>) -> Result<Decoded> {
+    read_planned(path, limits, layer, Decode::All)
+}
+
+/// [`read_layer`], decoding in the parts whose compressed blocks are kept only the
+/// channels `decode` names: the others are held as those blocks alone, as once let go
+/// ([`ExrSource::release`]).
+pub(crate) fn read_planned(
+    path: &Path,
+    limits: &Limits,
+    layer: Option<&str>,
+    decode: Decode,
+) -> Result<Decoded> {
     let meta = read_meta(path)?;
     check_pixels(&meta, limits)?;
-    let fp = footprint_of(&meta, layer, file_len(path))?;
+    let (fp, plan) = footprint_of(&meta, layer, file_len(path), decode)?;
     limits.check(fp.decoded_bytes)?;
-    let kept = kept_parts(&meta, layer)?;
     drop(meta);
     let file = File::open(path).map_err(|e| exr_err(e.into()))?;
     let file = BufReader::with_capacity(super::BUFFER, file);
-    let keep = |i: usize, _: &exr::meta::header::Header| kept.get(i).copied().unwrap_or(false);
-    let (flat, compressed) = super::blocks::decode_keeping(file, keep).map_err(exr_err)?;
-    from_flat(flat, compressed, layer)
+    let (flat, compressed) = super::blocks::decode_keeping(file, &plan).map_err(exr_err)?;
+    from_flat(flat, compressed, &plan, layer)
 }
 
 /// Whether a layer's compressed blocks can be written back as they were read: its
@@ -670,6 +751,7 @@ fn stored_type(s: &FlatSamples) -> exr::meta::attribute::SampleType {
 fn from_flat(
     mut file: FlatImage,
     compressed: super::blocks::Compressed,
+    plan: &super::blocks::Plan,
     layer_name: Option<&str>,
 ) -> Result<Decoded> {
     let mut substitutions = Vec::new();
@@ -730,7 +812,19 @@ fn from_flat(
     let planes = color.iter().map(|&c| take(c)).collect::<Result<Vec<_>>>()?;
     let alpha_plane = alpha.map(&mut take).transpose()?;
     let image = Image::new(w, h, planes, alpha_plane, Transfer::Linear)?;
-    let released = vec![false; file.layer_data.len()];
+    let decoded: Vec<Vec<bool>> = file
+        .layer_data
+        .iter()
+        .enumerate()
+        .map(|(i, l)| match plan.get(i) {
+            Some(Some(chosen)) => chosen.clone(),
+            _ => vec![true; l.channel_data.list.len()],
+        })
+        .collect();
+    let kept: Vec<bool> = (0..file.layer_data.len())
+        .map(|i| matches!(plan.get(i), Some(Some(_))))
+        .collect();
+    let released = decoded.iter().map(|d| d.contains(&false)).collect();
     let compressed = (!compressed.blocks.is_empty()).then(|| std::sync::Arc::new(compressed));
     Ok(Decoded {
         image,
@@ -742,6 +836,8 @@ fn from_flat(
             types,
             substitutions,
             compressed,
+            kept,
+            decoded,
             released,
             parts,
             groups,

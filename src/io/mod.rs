@@ -365,6 +365,41 @@ pub fn read_layer(path: &Path, limits: &Limits, layer: Option<&str>) -> Result<D
     }
 }
 
+/// [`read_layer`] for a frame whose render passes [`read_passes`] then reads with `spec`.
+///
+/// Where an EXR part's compressed blocks are kept (its compression is written back as it
+/// was and is not `NONE`), only the beauty's channels and those of the passes `spec` finds
+/// in the file are decoded: every other channel of that part is held as the file's
+/// compressed blocks alone, which [`write()`] writes it back from (the same bytes) and
+/// [`read_passes`] reads a pass from (one decompression of the part for all the passes
+/// not decoded). Call [`Source::release`] once the passes are read to let their decoded
+/// samples go too. [`footprint_for`] is what this takes.
+pub fn read_for(
+    path: &Path,
+    limits: &Limits,
+    layer: Option<&str>,
+    spec: &PassSpec,
+) -> Result<Decoded> {
+    match check_input(path)? {
+        Format::Png => {
+            no_layer_in_png(layer)?;
+            png::read_with(path, limits)
+        }
+        Format::Exr => exr::read_planned(path, limits, layer, exr::Decode::Passes(spec)),
+    }
+}
+
+/// [`footprint_layer`] for [`read_for`] with `spec`.
+pub fn footprint_for(path: &Path, layer: Option<&str>, spec: &PassSpec) -> Result<Footprint> {
+    match check_input(path)? {
+        Format::Png => {
+            no_layer_in_png(layer)?;
+            png::footprint(path)
+        }
+        Format::Exr => exr::footprint_planned(path, layer, exr::Decode::Passes(spec)),
+    }
+}
+
 fn no_layer_in_png(layer: Option<&str>) -> Result<()> {
     match layer {
         Some(l) => Err(Error::Mismatch(format!(

@@ -32,7 +32,7 @@
 //! `room_seq` fixture (docs/algorithm.md 5.1). Non-finite vectors become no motion, with a
 //! note; the pass is read only for temporal filtering.
 
-use super::blocks::{channels_from_blocks, Compressed};
+use super::blocks::channels_from_blocks;
 use super::exr::{exr_err, flat_views, read_all};
 use super::layers::{self, Group, PartView, ALBEDO_NAMES, DEPTH_NAMES, MOTION_NAMES, NORMAL_NAMES};
 use super::{check_input, Decoded, Format, Limits, Source};
@@ -264,80 +264,283 @@ struct Raw {
 
 /// Reads the passes of `spec` for the frame `decoded` (its EXR's groups, or files),
 /// refusing a file pass above `limits`.
+///
+/// Every pass is found and checked first, in [`PassKind::ALL`] order; then the channels of
+/// all those found in the input are read together, one sweep per part (where a part's
+/// samples were let go, one decompression of its blocks for all the passes in it).
+/// Errors and notes come in the same order as if each pass were read in turn.
 pub fn read_passes(decoded: &Decoded, spec: &PassSpec, limits: &Limits) -> Result<Passes> {
-    let (w, h) = (decoded.image.width, decoded.image.height);
-    let mut out = Passes::default();
-    for kind in PassKind::ALL {
-        let raw = match spec.source(kind) {
-            PassSource::Off => None,
-            PassSource::Auto => match &decoded.source {
-                Source::Exr(s) => match auto_group(kind, &s.parts, &s.groups, Some(s.beauty)) {
-                    Some(g) => Some(from_group(
-                        kind,
-                        &s.file,
-                        s.held(s.groups[g].part),
-                        &s.groups[g],
-                        None,
-                    )?),
-                    None => {
-                        if let Some(g) = auto_unusable(kind, &s.groups, Some(s.beauty)) {
-                            out.notes.push(unusable_note(kind, &s.groups[g]));
-                        }
-                        None
-                    }
-                },
-                Source::Png { .. } => None,
-            },
-            PassSource::Group(q) => match &decoded.source {
-                Source::Exr(s) => {
-                    let g = named_group(kind, q, &s.parts, &s.groups, Some(s.beauty))?;
-                    Some(from_group(
-                        kind,
-                        &s.file,
-                        s.held(s.groups[g].part),
-                        &s.groups[g],
-                        None,
-                    )?)
-                }
-                Source::Png { .. } => {
-                    return Err(Error::Mismatch(format!(
-                        "--{} '{q}': a PNG has no channel groups; give the pass as a file",
-                        kind.name()
-                    )))
-                }
-            },
-            PassSource::File(p) => Some(from_file(kind, p, limits)?),
-        };
-        let Some(raw) = raw else { continue };
-        if raw.size != (w, h) {
-            return Err(Error::Mismatch(format!(
-                "the {} pass ({}) is {}x{}; the image is {w}x{h} (--{} none denoises without it)",
-                kind.name(),
-                raw.used,
-                raw.size.0,
-                raw.size.1,
-                kind.name()
-            )));
+    let mut notes: [Vec<String>; 4] = Default::default();
+    let mut found = Vec::new();
+    let mut failed = None;
+    for (k, kind) in PassKind::ALL.into_iter().enumerate() {
+        match find(kind, decoded, spec, limits, &mut notes[k]) {
+            Ok(Some(f)) => found.push((k, kind, f)),
+            Ok(None) => {}
+            Err(e) => {
+                failed = Some(e);
+                break;
+            }
         }
+    }
+    // only a normal pass's range can still fail, and it would come first
+    let normal_may_fail = spec.normal_range == NormalRange::Auto
+        && found.iter().any(|(_, kind, _)| *kind == PassKind::Normal);
+    if let Some(e) = failed.take_if(|_| !normal_may_fail) {
+        return Err(e);
+    }
+    let mut out = Passes::default();
+    for (k, kind, raw) in read_found(decoded, found)? {
         let used = raw.used.clone();
         match kind {
-            PassKind::Albedo => {
-                out.guides.albedo = Some(albedo(raw, &mut out.notes));
-            }
+            PassKind::Albedo => out.guides.albedo = Some(albedo(raw, &mut notes[k])),
             PassKind::Normal => {
-                out.guides.normal = Some(normal(raw, spec.normal_range, &mut out.notes)?);
+                out.guides.normal = Some(normal(raw, spec.normal_range, &mut notes[k])?);
             }
-            PassKind::Depth => {
-                let mut planes = raw.planes;
-                out.depth = planes.pop();
-            }
-            PassKind::Motion => {
-                out.guides.motion = Some(motion(raw, &mut out.notes));
-            }
+            PassKind::Depth => out.depth = raw.planes.into_iter().next(),
+            PassKind::Motion => out.guides.motion = Some(motion(raw, &mut notes[k])),
         }
         out.used.push(used);
     }
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    out.notes = notes.into_iter().flatten().collect();
     Ok(out)
+}
+
+/// Where one pass is read from, found and checked before its samples are copied out.
+enum Found {
+    /// Channels of the input file.
+    Input(Located),
+    /// A file of its own, read already.
+    File(Raw),
+}
+
+/// A pass's channels in a decoded file, checked (float, not subsampled).
+struct Located {
+    part: usize,
+    /// Indices into the part's channel list, in the pass's order.
+    channels: Vec<usize>,
+    size: (usize, usize),
+    used: PassUse,
+}
+
+/// Where `kind` comes from under `spec`, if anywhere, checked against the frame's size;
+/// a note for a group passed over goes to `notes`.
+fn find(
+    kind: PassKind,
+    decoded: &Decoded,
+    spec: &PassSpec,
+    limits: &Limits,
+    notes: &mut Vec<String>,
+) -> Result<Option<Found>> {
+    let found = match spec.source(kind) {
+        PassSource::Off => return Ok(None),
+        PassSource::Auto => match &decoded.source {
+            Source::Exr(s) => match auto_group(kind, &s.parts, &s.groups, Some(s.beauty)) {
+                Some(g) => Found::Input(locate(kind, &s.file, &s.groups[g], None)?),
+                None => {
+                    if let Some(g) = auto_unusable(kind, &s.groups, Some(s.beauty)) {
+                        notes.push(unusable_note(kind, &s.groups[g]));
+                    }
+                    return Ok(None);
+                }
+            },
+            Source::Png { .. } => return Ok(None),
+        },
+        PassSource::Group(q) => match &decoded.source {
+            Source::Exr(s) => {
+                let g = named_group(kind, q, &s.parts, &s.groups, Some(s.beauty))?;
+                Found::Input(locate(kind, &s.file, &s.groups[g], None)?)
+            }
+            Source::Png { .. } => {
+                return Err(Error::Mismatch(format!(
+                    "--{} '{q}': a PNG has no channel groups; give the pass as a file",
+                    kind.name()
+                )))
+            }
+        },
+        PassSource::File(p) => Found::File(from_file(kind, p, limits)?),
+    };
+    let (size, used) = match &found {
+        Found::Input(l) => (l.size, &l.used),
+        Found::File(r) => (r.size, &r.used),
+    };
+    let (w, h) = (decoded.image.width, decoded.image.height);
+    if size != (w, h) {
+        return Err(Error::Mismatch(format!(
+            "the {} pass ({used}) is {}x{}; the image is {w}x{h} (--{} none denoises without it)",
+            kind.name(),
+            size.0,
+            size.1,
+            kind.name()
+        )));
+    }
+    Ok(Some(found))
+}
+
+/// The planes of the passes `found` (with their slot and kind), in order. The channels
+/// found in the input are copied out of each part at once: from its decoded samples, and
+/// those not decoded (let go, or never decoded, [`super::read_for`]) in one decompression
+/// of its kept blocks. A channel two passes
+/// share is copied for the first and moved to the last.
+fn read_found(
+    decoded: &Decoded,
+    found: Vec<(usize, PassKind, Found)>,
+) -> Result<Vec<(usize, PassKind, Raw)>> {
+    use std::collections::{BTreeMap, BTreeSet, HashMap};
+    let mut wanted: BTreeMap<usize, BTreeSet<usize>> = BTreeMap::new();
+    let mut uses: HashMap<(usize, usize), usize> = HashMap::new();
+    for (_, _, f) in &found {
+        if let Found::Input(l) = f {
+            for &c in &l.channels {
+                wanted.entry(l.part).or_default().insert(c);
+                *uses.entry((l.part, c)).or_default() += 1;
+            }
+        }
+    }
+    let mut planes: HashMap<(usize, usize), Vec<f32>> = HashMap::new();
+    if let Source::Exr(s) = &decoded.source {
+        for (&part, channels) in &wanted {
+            let mut held = Vec::new();
+            for &c in channels {
+                let plane = match s.beauty_plane(&decoded.image, part, c) {
+                    Some(p) => p.to_vec(),
+                    None if s.has_samples(part, c) => planes_of(&s.file, part, &[c]).remove(0),
+                    None => {
+                        held.push(c);
+                        continue;
+                    }
+                };
+                planes.insert((part, c), plane);
+            }
+            if held.is_empty() {
+                continue;
+            }
+            let blocks = s.held(part).ok_or_else(|| {
+                Error::Decode("a pass's channels were neither decoded nor kept".into())
+            })?;
+            let from_blocks = channels_from_blocks(blocks, part, &held).map_err(exr_err)?;
+            planes.extend(held.into_iter().map(|c| (part, c)).zip(from_blocks));
+        }
+    }
+    let mut take = |key: (usize, usize)| {
+        let left = uses.get_mut(&key).expect("every channel found is counted");
+        *left -= 1;
+        if *left == 0 {
+            planes.remove(&key)
+        } else {
+            planes.get(&key).cloned()
+        }
+        .expect("every channel found is read")
+    };
+    Ok(found
+        .into_iter()
+        .map(|(k, kind, f)| {
+            let raw = match f {
+                Found::File(raw) => raw,
+                Found::Input(l) => Raw {
+                    planes: l.channels.iter().map(|&c| take((l.part, c))).collect(),
+                    size: l.size,
+                    used: l.used,
+                    png: false,
+                },
+            };
+            (k, kind, raw)
+        })
+        .collect())
+}
+
+/// Finds and checks a group's channels for `kind` in a decoded file (`path`, when not the
+/// input): each a float channel, not subsampled.
+fn locate(
+    kind: PassKind,
+    file: &exr::image::FlatImage,
+    group: &Group,
+    path: Option<&Path>,
+) -> Result<Located> {
+    let channels = kind.channels(group).ok_or_else(|| {
+        Error::Mismatch(format!(
+            "{} lacks the channels of {} {} pass ({})",
+            group.describe(),
+            kind.article(),
+            kind.name(),
+            kind.wants()
+        ))
+    })?;
+    let layer = &file.layer_data[group.part];
+    // a single channel of a larger group (Arnold's bare Z beside R, G, B) is named by itself
+    let label = if channels.len() == 1 && group.channels.len() > 1 {
+        layer.channel_data.list[channels[0]].name.to_string()
+    } else {
+        group.display()
+    };
+    for &i in &channels {
+        let ch = &layer.channel_data.list[i];
+        if ch.sampling != exr::math::Vec2(1, 1) {
+            return Err(Error::Unsupported(format!(
+                "subsampled channel {} in the {} pass",
+                ch.name,
+                kind.name()
+            )));
+        }
+        if let FlatSamples::U32(_) = ch.sample_data {
+            return Err(Error::Unsupported(format!(
+                "32-bit integer channel {} as the {} pass",
+                ch.name,
+                kind.name()
+            )));
+        }
+    }
+    Ok(Located {
+        part: group.part,
+        channels,
+        size: (layer.size.0, layer.size.1),
+        used: PassUse {
+            kind,
+            group: label,
+            file: path.map(Path::to_path_buf),
+        },
+    })
+}
+
+/// The decoded samples of float channels `channels` of part `part`, as float planes.
+fn planes_of(file: &exr::image::FlatImage, part: usize, channels: &[usize]) -> Vec<Vec<f32>> {
+    let list = &file.layer_data[part].channel_data.list;
+    channels
+        .iter()
+        .map(|&c| match &list[c].sample_data {
+            FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
+            FlatSamples::F32(v) => v.clone(),
+            FlatSamples::U32(_) => unreachable!("integer channels are refused when found"),
+        })
+        .collect()
+}
+
+/// The channels (part, index in its list) that [`read_passes`] reads for `spec` from the
+/// channel groups of a file with these `parts` and `groups`, the beauty being group
+/// `beauty`: what [`super::read_for`] decodes beside the beauty. A pass not found (or
+/// named so that it is an error) adds none; [`read_passes`] then says why.
+pub(crate) fn input_channels(
+    spec: &PassSpec,
+    parts: &[PartView],
+    groups: &[Group],
+    beauty: usize,
+) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    for kind in PassKind::ALL {
+        let g = match spec.source(kind) {
+            PassSource::Auto => auto_group(kind, parts, groups, Some(beauty)),
+            PassSource::Group(q) => named_group(kind, q, parts, groups, Some(beauty)).ok(),
+            PassSource::Off | PassSource::File(_) => None,
+        };
+        let Some(g) = g else { continue };
+        for c in kind.channels(&groups[g]).unwrap_or_default() {
+            out.push((groups[g].part, c));
+        }
+    }
+    out
 }
 
 /// The group [`PassSource::Auto`] takes for `kind` among `groups`: the first name of
@@ -489,71 +692,6 @@ fn named_group(
     Ok(best)
 }
 
-/// Copies a group's channels out of a decoded file as float planes.
-///
-/// `held` is given where the decoded samples of the group's part were let go
-/// ([`super::exr::ExrSource::release`]): the planes come from its compressed blocks.
-fn from_group(
-    kind: PassKind,
-    file: &exr::image::FlatImage,
-    held: Option<&Compressed>,
-    group: &Group,
-    path: Option<&Path>,
-) -> Result<Raw> {
-    let idx = kind.channels(group).ok_or_else(|| {
-        Error::Mismatch(format!(
-            "{} lacks the channels of {} {} pass ({})",
-            group.describe(),
-            kind.article(),
-            kind.name(),
-            kind.wants()
-        ))
-    })?;
-    let layer = &file.layer_data[group.part];
-    // a single channel of a larger group (Arnold's bare Z beside R, G, B) is named by itself
-    let label = if idx.len() == 1 && group.channels.len() > 1 {
-        layer.channel_data.list[idx[0]].name.to_string()
-    } else {
-        group.display()
-    };
-    let mut planes = Vec::with_capacity(idx.len());
-    for &i in &idx {
-        let ch = &layer.channel_data.list[i];
-        if ch.sampling != exr::math::Vec2(1, 1) {
-            return Err(Error::Unsupported(format!(
-                "subsampled channel {} in the {} pass",
-                ch.name,
-                kind.name()
-            )));
-        }
-        planes.push(match &ch.sample_data {
-            FlatSamples::U32(_) => {
-                return Err(Error::Unsupported(format!(
-                    "32-bit integer channel {} as the {} pass",
-                    ch.name,
-                    kind.name()
-                )))
-            }
-            _ if held.is_some() => Vec::new(),
-            FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
-            FlatSamples::F32(v) => v.clone(),
-        });
-    }
-    if let Some(held) = held {
-        planes = channels_from_blocks(held, group.part, &idx).map_err(exr_err)?;
-    }
-    Ok(Raw {
-        planes,
-        size: (layer.size.0, layer.size.1),
-        used: PassUse {
-            kind,
-            group: label,
-            file: path.map(Path::to_path_buf),
-        },
-        png: false,
-    })
-}
-
 /// Reads a pass from a file of its own: in an EXR the group named like the pass, else a
 /// bare group with its channels, else the file's beauty, else its only usable group.
 fn from_file(kind: PassKind, path: &Path, limits: &Limits) -> Result<Raw> {
@@ -621,11 +759,16 @@ fn from_file(kind: PassKind, path: &Path, limits: &Limits) -> Result<Raw> {
                         layers::list(&groups)
                     ))
                 })?;
-            let mut raw = from_group(kind, &file, None, &groups[pick], Some(path))?;
+            let mut l = locate(kind, &file, &groups[pick], Some(path))?;
             if groups.len() == 1 {
-                raw.used.group = String::new();
+                l.used.group = String::new();
             }
-            Ok(raw)
+            Ok(Raw {
+                planes: planes_of(&file, l.part, &l.channels),
+                size: l.size,
+                used: l.used,
+                png: false,
+            })
         }
     }
 }
