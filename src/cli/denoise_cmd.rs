@@ -229,13 +229,16 @@ fn check_output_name(path: &Path) -> anyhow::Result<()> {
 fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
     // the output's beauty is where --layer put it (a PNG output has only the one)
     let layer = layer.filter(|_| matches!(Format::from_path(&job.output), Ok(Format::Exr)));
-    let image = |p: &Path| p.is_file() && io::read_layer(p, limits, layer).is_ok();
+    // every block is decompressed (and so checked) even where only the beauty is decoded
+    let image =
+        |p: &Path| p.is_file() && io::read_for(p, limits, layer, &io::PassSpec::NONE).is_ok();
     let mask = |p: &PathBuf| p.is_file() && io::read_with(p, limits).is_ok();
     image(&job.output) && job.mask.iter().chain(job.firefly_mask.iter()).all(mask)
 }
 
 /// Memory a frame's filtering takes besides what reading it leaves, in float planes per
-/// beauty channel (colour and alpha): the filter's working planes and the output. Chosen
+/// colour channel: the filter's working planes and the output (alpha passes through, one
+/// plane in the output). Chosen
 /// from the peak RSS of whole runs (README, Guarantees), where the estimate is the largest
 /// of reading, filtering and writing: on a 4096x4096 float RGB frame (beauty 0.20 GB)
 /// AWAM-MC holds at most about three planes a channel at any moment (docs/algorithm.md
@@ -257,9 +260,10 @@ fn uses_passes(method: &Method) -> bool {
     matches!(method, Method::Awam(p) if p.preset == crate::Preset::Default)
 }
 
-/// Float planes the render passes may take beside the beauty: albedo and normal (3 each,
-/// as read and as the library's working copy of the albedo) and depth.
-const PASS_PLANES: u64 = 10;
+/// Float planes the render passes may take beside the beauty while the frame is filtered:
+/// albedo and normal (3 each, as read and as the library's working copy of the albedo).
+/// Depth is read only to be reported, and its plane let go on reading.
+const PASS_PLANES: u64 = 9;
 /// Float planes a motion pass takes (read with --temporal only): 4 as read, and 2 of the
 /// displacement (whole pixels) of each neighbour moved along them.
 const MOTION_PLANES: u64 = 6;
@@ -288,8 +292,17 @@ fn frame_need(
     args: &DenoiseArgs,
     max_memory: u64,
 ) -> anyhow::Result<Need> {
-    let fp = io::footprint_layer(&job.item.input, args.passes.layer.as_deref())
-        .with_context(|| format!("can't read {}", job.item.input.display()))?;
+    // read as `load` reads it (a spec the flags can't make fails there, with the reason)
+    let layer = args.passes.layer.as_deref();
+    let fp = match (
+        uses_passes(method),
+        args.passes.spec(&job.item, args.temporal > 0),
+    ) {
+        (false, _) => io::footprint_for(&job.item.input, layer, &io::PassSpec::NONE),
+        (true, Ok(spec)) => io::footprint_for(&job.item.input, layer, &spec),
+        (true, Err(_)) => io::footprint_layer(&job.item.input, layer),
+    }
+    .with_context(|| format!("can't read {}", job.item.input.display()))?;
     let pixels = fp.width as u64 * fp.height as u64;
     let planes = fp.color_channels as u64 + u64::from(fp.has_alpha);
     let passes = uses_passes(method) && args.passes.may_read() && may_hold_passes(job, args);
@@ -301,20 +314,30 @@ fn frame_need(
     } else {
         0
     };
-    // per pixel: the working planes, the passes', and the two masks
-    let per_pixel = (4 * planes * working_planes(method))
-        .saturating_add(4 * pass_planes)
-        .saturating_add(2);
+    // per pixel: the working planes of each colour channel, alpha's copy in the output
+    // (it passes through every method), the passes', and the two masks
+    let per_pixel = (4
+        * (fp.color_channels as u64 * working_planes(method) + u64::from(fp.has_alpha)))
+    .saturating_add(4 * pass_planes)
+    .saturating_add(2);
     let beauty = pixels.saturating_mul(4 * planes);
     // A whole frame's phases follow one another, so its need is the largest of them, not
-    // their sum: reading (every channel as stored, the compressed blocks kept and the
-    // beauty as floats), filtering (what reading leaves once the channels other than the
-    // beauty's are let go for those blocks, the working planes with the output, the passes,
-    // which are read from the blocks then, and masks) and writing (what reading leaves, the
-    // output, the passes and masks, and the blocks in flight). What reading leaves counts
-    // the input's beauty also where the filter lets it go, and writing the passes, which
-    // are freed before it.
-    let reading = fp.decoded_bytes.saturating_sub(fp.write_bytes);
+    // their sum: reading (every channel it decodes as stored, the compressed blocks kept,
+    // the beauty as floats, and the passes' planes as they are copied out), filtering
+    // (what reading leaves once the decoded channels other than the beauty's are let go
+    // for those blocks, the working planes with the output, the passes, and masks) and
+    // writing (what reading leaves, the output, the passes and masks, and the blocks in
+    // flight). What reading leaves counts the input's beauty also where the filter lets it
+    // go, and writing the passes, which are freed before it.
+    let reading = fp
+        .decoded_bytes
+        .saturating_sub(fp.write_bytes)
+        .saturating_add(if passes {
+            // the passes' planes as they are copied out of the decoded file
+            pixels.saturating_mul(4 * (READ_PASS_PLANES + if args.temporal > 0 { 4 } else { 0 }))
+        } else {
+            0
+        });
     let filtering = fp
         .released_bytes
         .saturating_add(pixels.saturating_mul(per_pixel));
@@ -389,8 +412,12 @@ fn may_hold_passes(job: &Job, args: &DenoiseArgs) -> bool {
 }
 
 /// Float planes of the render passes a frame in bands holds whole: albedo and normal as
-/// read, and depth.
-const BANDED_PASS_PLANES: u64 = 7;
+/// read.
+const BANDED_PASS_PLANES: u64 = 6;
+
+/// Float planes of the render passes as they are read: albedo, normal and depth (motion
+/// vectors, 4 more, with --temporal).
+const READ_PASS_PLANES: u64 = 7;
 
 /// Memory the program takes before any frame (code, thread stacks, buffers).
 const PROGRAM_BYTES: u64 = 32 << 20;
@@ -442,14 +469,17 @@ fn load(
     limits: &io::Limits,
 ) -> anyhow::Result<Loaded> {
     let input = &item.input;
-    let mut decoded = io::read_layer(input, limits, args.passes.layer.as_deref())
+    let spec = if uses_passes(method) {
+        args.passes.spec(item, args.temporal > 0)?
+    } else {
+        io::PassSpec::NONE
+    };
+    // the channels the filter does not change are held as the file's compressed blocks,
+    // which they go back from, and only the beauty's and the passes' are decoded
+    let mut decoded = io::read_for(input, limits, args.passes.layer.as_deref(), &spec)
         .with_context(|| format!("can't read {}", input.display()))?;
-    // the channels the filter does not change go back from the file's compressed blocks,
-    // which the passes are read from too
-    decoded.source.release();
     let mut notes = Vec::new();
     let passes = if uses_passes(method) {
-        let spec = args.passes.spec(item, args.temporal > 0)?;
         io::read_passes(&decoded, &spec, limits)
             .with_context(|| format!("can't read the render passes of {}", input.display()))?
     } else {
@@ -462,6 +492,8 @@ fn load(
         }
         io::Passes::default()
     };
+    // the passes' samples as decoded, now copied into their planes
+    decoded.source.release();
     notes.extend(passes.notes.iter().cloned());
     // depth is read to be reported (`--json`); no filter reads its plane
     let mut passes = passes;

@@ -109,12 +109,10 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
 
     let limits = args.limits.limits();
     let layer = args.passes.layer.as_deref();
-    let reference = io::read_layer(&args.reference, &limits, layer)
+    let reference = io::read_for(&args.reference, &limits, layer, &io::PassSpec::NONE)
         .with_context(|| format!("can't read {}", args.reference.display()))?;
     let mut rows = Vec::new();
     for input in &args.inputs {
-        let decoded = io::read_layer(input, &limits, layer)
-            .with_context(|| format!("can't read {}", input.display()))?;
         let item = Item {
             input: input.clone(),
             frame: None,
@@ -124,8 +122,16 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
         let guided = methods
             .iter()
             .any(|m| matches!(m, Method::Awam(p) if p.preset == crate::Preset::Default));
+        let spec = if guided {
+            args.passes.spec(&item, false)?
+        } else {
+            io::PassSpec::NONE
+        };
+        // only the beauty and the passes are decoded (no file is written)
+        let decoded = io::read_for(input, &limits, layer, &spec)
+            .with_context(|| format!("can't read {}", input.display()))?;
         let passes = if guided {
-            io::read_passes(&decoded, &args.passes.spec(&item, false)?, &limits)
+            io::read_passes(&decoded, &spec, &limits)
                 .with_context(|| format!("can't read the render passes of {}", input.display()))?
         } else {
             io::Passes::default()

@@ -73,13 +73,17 @@ pub(super) fn run(args: &EvalArgs, n: usize) -> anyhow::Result<ExitCode> {
     let mut read = Vec::new();
     for item in items {
         let input = &item.input;
-        let decoded = io::read_layer(input, &limits, layer)
+        // only the beauty and the passes are decoded (no file is written), and their
+        // samples let go once the passes are read
+        let spec = args.passes.spec(&item, true)?;
+        let mut decoded = io::read_for(input, &limits, layer, &spec)
             .with_context(|| format!("can't read {}", input.display()))?;
-        let passes = io::read_passes(&decoded, &args.passes.spec(&item, true)?, &limits)
+        let passes = io::read_passes(&decoded, &spec, &limits)
             .with_context(|| format!("can't read the render passes of {}", input.display()))?;
+        decoded.source.release();
         let ref_path = batch::pass_file_for(&item, reference, "--reference")
             .map_err(|e| usage(e.to_string()))?;
-        let reference = io::read_layer(&ref_path, &limits, layer)
+        let reference = io::read_for(&ref_path, &limits, layer, &io::PassSpec::NONE)
             .with_context(|| format!("can't read {}", ref_path.display()))?;
         read.push(Read {
             item,
