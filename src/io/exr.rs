@@ -492,8 +492,9 @@ fn stored_bytes(meta: &exr::meta::MetaData) -> (u64, u64) {
 }
 
 /// Per part of a file: whether reading it keeps its compressed blocks, for the channels
-/// other than the beauty's (`b`) to be let go and written back from them ([`ExrSource::release`]): where its compression is
-/// written back as it was and it has such channels.
+/// other than the beauty's (`b`) to be let go, or never decoded, and written back from
+/// them ([`ExrSource::release`]): where its compression is written back as it was and it
+/// has such channels.
 fn kept_parts(meta: &exr::meta::MetaData, b: &layers::Beauty) -> Vec<bool> {
     let beauty = b.color.len() + usize::from(b.alpha.is_some());
     meta.headers

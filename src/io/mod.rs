@@ -180,12 +180,13 @@ pub struct Footprint {
     /// Whether the beauty image has alpha.
     pub has_alpha: bool,
     /// Peak bytes [`read`] holds for the file (for an EXR every channel of every part as
-    /// stored and the compressed blocks it keeps, at most the file's size, for a PNG the
-    /// decoded buffer, plus the float planes of the beauty image), plus what [`write()`]
-    /// needs on top to write the same file back.
+    /// stored, or with [`footprint_for`] those [`read_for`] decodes, and the compressed
+    /// blocks it keeps, at most the file's size, for a PNG the decoded buffer, plus the
+    /// float planes of the beauty image), plus what [`write()`] needs on top to write the
+    /// same file back.
     pub decoded_bytes: u64,
     /// What [`read`] still holds once it is done: the beauty as float planes, and for an
-    /// EXR every other channel as stored and the compressed blocks kept.
+    /// EXR every other channel it decoded as stored and the compressed blocks kept.
     pub held_bytes: u64,
     /// [`Footprint::held_bytes`] once the channels other than the beauty's are let go
     /// ([`Source::release`]): the beauty as float planes, the compressed blocks kept for
