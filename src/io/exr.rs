@@ -54,11 +54,8 @@ pub struct ExrSource {
     /// Per layer: its blocks are in `compressed`.
     kept: Vec<bool>,
     /// Per layer, per channel: its samples are decoded (else an empty list, the channel
-    /// held only as the blocks of a kept layer).
+    /// held only as the blocks of a kept layer, which [`write()`] writes that layer from).
     decoded: Vec<Vec<bool>>,
-    /// Per layer: its channels other than the beauty's were let go ([`ExrSource::release`])
-    /// and are written back from `compressed`.
-    released: Vec<bool>,
     /// The file's parts and channel groups, and which group is the beauty.
     pub(crate) parts: Vec<PartView>,
     pub(crate) groups: Vec<Group>,
@@ -150,7 +147,6 @@ impl ExrSource {
                     self.decoded[i][ci] = false;
                 }
             }
-            self.released[i] = true;
         }
     }
 }
@@ -825,7 +821,6 @@ fn from_flat(
     let kept: Vec<bool> = (0..file.layer_data.len())
         .map(|i| matches!(plan.get(i), Some(Some(_))))
         .collect();
-    let released = decoded.iter().map(|d| d.contains(&false)).collect();
     let compressed = (!compressed.blocks.is_empty()).then(|| std::sync::Arc::new(compressed));
     Ok(Decoded {
         image,
@@ -839,7 +834,6 @@ fn from_flat(
             compressed,
             kept,
             decoded,
-            released,
             parts,
             groups,
             beauty: pick.group,
@@ -897,12 +891,14 @@ pub fn write(path: &Path, image: &Image, source: Option<&mut ExrSource>) -> Resu
         layer: src.layer,
         planes,
     };
+    // the layers with channels not decoded (let go, or never) go back from their blocks
+    let from_blocks: Vec<bool> = src.decoded.iter().map(|d| d.contains(&false)).collect();
     let held = src
         .compressed
         .as_deref()
         .map(|compressed| super::blocks::Held {
             compressed,
-            layers: &src.released,
+            layers: &from_blocks,
         });
     let result = write_file(path, &src.file, Some(&given), held.as_ref());
     let layer = &mut src.file.layer_data[src.layer];

@@ -389,25 +389,26 @@ fn read_found(
     decoded: &Decoded,
     found: Vec<(usize, PassKind, Found)>,
 ) -> Result<Vec<(usize, PassKind, Raw)>> {
-    use std::collections::{BTreeMap, BTreeSet, HashMap};
-    let mut wanted: BTreeMap<usize, BTreeSet<usize>> = BTreeMap::new();
-    let mut uses: HashMap<(usize, usize), usize> = HashMap::new();
+    use std::collections::{BTreeMap, HashMap};
+    // how many passes read each channel (part, index), in the file's order
+    let mut uses: BTreeMap<(usize, usize), usize> = BTreeMap::new();
     for (_, _, f) in &found {
         if let Found::Input(l) = f {
             for &c in &l.channels {
-                wanted.entry(l.part).or_default().insert(c);
                 *uses.entry((l.part, c)).or_default() += 1;
             }
         }
     }
     let mut planes: HashMap<(usize, usize), Vec<f32>> = HashMap::new();
     if let Source::Exr(s) = &decoded.source {
-        for (&part, channels) in &wanted {
+        let wanted: Vec<(usize, usize)> = uses.keys().copied().collect();
+        for part_channels in wanted.chunk_by(|a, b| a.0 == b.0) {
+            let part = part_channels[0].0;
             let mut held = Vec::new();
-            for &c in channels {
+            for &(_, c) in part_channels {
                 let plane = match s.beauty_plane(&decoded.image, part, c) {
                     Some(p) => p.to_vec(),
-                    None if s.has_samples(part, c) => planes_of(&s.file, part, &[c]).remove(0),
+                    None if s.has_samples(part, c) => plane_of(&s.file, part, c),
                     None => {
                         held.push(c);
                         continue;
@@ -505,17 +506,13 @@ fn locate(
     })
 }
 
-/// The decoded samples of float channels `channels` of part `part`, as float planes.
-fn planes_of(file: &exr::image::FlatImage, part: usize, channels: &[usize]) -> Vec<Vec<f32>> {
-    let list = &file.layer_data[part].channel_data.list;
-    channels
-        .iter()
-        .map(|&c| match &list[c].sample_data {
-            FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
-            FlatSamples::F32(v) => v.clone(),
-            FlatSamples::U32(_) => unreachable!("integer channels are refused when found"),
-        })
-        .collect()
+/// The decoded samples of float channel `channel` of part `part`, as a float plane.
+fn plane_of(file: &exr::image::FlatImage, part: usize, channel: usize) -> Vec<f32> {
+    match &file.layer_data[part].channel_data.list[channel].sample_data {
+        FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
+        FlatSamples::F32(v) => v.clone(),
+        FlatSamples::U32(_) => unreachable!("integer channels are refused when found"),
+    }
 }
 
 /// The channels (part, index in its list) that [`read_passes`] reads for `spec` from the
@@ -764,7 +761,11 @@ fn from_file(kind: PassKind, path: &Path, limits: &Limits) -> Result<Raw> {
                 l.used.group = String::new();
             }
             Ok(Raw {
-                planes: planes_of(&file, l.part, &l.channels),
+                planes: l
+                    .channels
+                    .iter()
+                    .map(|&c| plane_of(&file, l.part, c))
+                    .collect(),
                 size: l.size,
                 used: l.used,
                 png: false,
