@@ -744,6 +744,22 @@ fn stored_type(s: &FlatSamples) -> exr::meta::attribute::SampleType {
     }
 }
 
+/// Half-float samples as floats (exactly), in parallel pieces, each converted by the
+/// `half` crate's slice conversion (F16C where the CPU has it): one sample at a time,
+/// the conversion of a 1920×1080 half RGB beauty took 17 ms on one thread while the
+/// other waited.
+pub(super) fn floats_of_halves(halves: &[exr::prelude::f16]) -> Vec<f32> {
+    use half::slice::HalfFloatSliceExt;
+    use rayon::prelude::*;
+    const PIECE: usize = 1 << 16;
+    let mut floats = vec![0f32; halves.len()];
+    floats
+        .par_chunks_mut(PIECE)
+        .zip(halves.par_chunks(PIECE))
+        .for_each(|(f, h)| h.convert_to_f32_slice(f));
+    floats
+}
+
 /// Takes the beauty planes out of a decoded EXR, read with its `compressed` blocks.
 fn from_flat(
     mut file: FlatImage,
@@ -794,7 +810,7 @@ fn from_flat(
         match data {
             FlatSamples::F16(v) => {
                 types.push(SampleType::F16);
-                Ok(v.iter().map(|s| s.to_f32()).collect())
+                Ok(floats_of_halves(&v))
             }
             FlatSamples::F32(v) => {
                 types.push(SampleType::F32);

@@ -509,7 +509,7 @@ fn locate(
 /// The decoded samples of float channel `channel` of part `part`, as a float plane.
 fn plane_of(file: &exr::image::FlatImage, part: usize, channel: usize) -> Vec<f32> {
     match &file.layer_data[part].channel_data.list[channel].sample_data {
-        FlatSamples::F16(v) => v.iter().map(|s| s.to_f32()).collect(),
+        FlatSamples::F16(v) => super::exr::floats_of_halves(v),
         FlatSamples::F32(v) => v.clone(),
         FlatSamples::U32(_) => unreachable!("integer channels are refused when found"),
     }
