@@ -12,6 +12,7 @@ use super::planes::{box_column, box_row, Edges};
 #[cfg(test)]
 use super::planes::{box_mean_in_place, Padded};
 use rayon::prelude::*;
+use std::collections::VecDeque;
 
 /// The squared difference of the two estimates is averaged over this radius (7×7, the
 /// noise level's window, 3.4).
@@ -110,16 +111,19 @@ pub(crate) fn keep_detail(guide: &mut [Padded], sharp: &[Padded], texture: &[f32
 /// results over its guide ([`super::pass::run_over_guide`]), with the same bits: a chunk's
 /// squared differences when it is filtered, and its measure of texture and its move
 /// towards the sharp estimate just before it is written, once the next chunk, which holds
-/// the last rows its 7×7 means read, is filtered too. The frame then holds no sharp
-/// result, only the chunks the pass holds.
+/// the last rows its 7×7 means read, is filtered too. The frame then holds neither the
+/// sharp result nor the differences as whole planes, only the chunks in flight.
 pub(crate) struct Detail<'a> {
     inv_sigma: &'a [f32],
     sigma_i: f32,
     width: usize,
     height: usize,
-    /// Per pixel, the squared difference of the two estimates averaged over the channels,
-    /// as rows are filtered.
-    d2: Vec<f32>,
+    /// Per chunk whose rows a later chunk's 7×7 means still read, its first row and, per
+    /// pixel, the squared difference of the two estimates averaged over the channels: at
+    /// most three chunks, never the frame.
+    d2: VecDeque<(usize, Vec<f32>)>,
+    /// Buffers of chunks no longer read, for the next ones.
+    spare: Vec<Vec<f32>>,
     /// The measure of texture per pixel, as rows are finished.
     texture: Vec<f32>,
 }
@@ -132,7 +136,8 @@ impl<'a> Detail<'a> {
             sigma_i,
             width,
             height,
-            d2: vec![0f32; width * height],
+            d2: VecDeque::new(),
+            spare: Vec::new(),
             texture: vec![0f32; width * height],
         }
     }
@@ -147,19 +152,20 @@ impl Chunks for Detail<'_> {
     fn filtered(&mut self, y0: usize, rows: usize, results: &[Vec<f32>], sharp: &[Vec<f32>]) {
         let w = self.width;
         let nc = results.len() as f32;
-        self.d2[y0 * w..(y0 + rows) * w]
-            .par_chunks_exact_mut(w)
-            .enumerate()
-            .for_each(|(k, row)| {
-                for (g, s) in results.iter().zip(sharp) {
-                    let (g, s) = (&g[k * w..][..w], &s[k * w..][..w]);
-                    for ((o, g), s) in row.iter_mut().zip(g).zip(s) {
-                        let e = g - s;
-                        *o += e * e;
-                    }
+        let mut d2 = self.spare.pop().unwrap_or_default();
+        d2.clear();
+        d2.resize(rows * w, 0.0);
+        d2.par_chunks_exact_mut(w).enumerate().for_each(|(k, row)| {
+            for (g, s) in results.iter().zip(sharp) {
+                let (g, s) = (&g[k * w..][..w], &s[k * w..][..w]);
+                for ((o, g), s) in row.iter_mut().zip(g).zip(s) {
+                    let e = g - s;
+                    *o += e * e;
                 }
-                row.iter_mut().for_each(|o| *o /= nc);
-            });
+            }
+            row.iter_mut().for_each(|o| *o /= nc);
+        });
+        self.d2.push_back((y0, d2));
     }
 
     fn finish(&mut self, y0: usize, rows: usize, results: &mut [Vec<f32>], sharp: &[Vec<f32>]) {
@@ -168,10 +174,17 @@ impl Chunks for Detail<'_> {
         let (a, b) = (y0.saturating_sub(r), (y0 + rows + r).min(h));
         let mut means = vec![0f32; (b - a) * w];
         let d2 = &self.d2;
+        let d2_row = |yy: usize| -> &[f32] {
+            let (c0, rows) = d2
+                .iter()
+                .find(|(c0, rows)| (*c0..c0 + rows.len() / w).contains(&yy))
+                .expect("the chunks a chunk's means read are filtered and kept");
+            &rows[(yy - c0) * w..][..w]
+        };
         means
             .par_chunks_exact_mut(w)
             .enumerate()
-            .for_each(|(k, row)| box_row(&d2[(a + k) * w..][..w], r, Edges::Cut, row));
+            .for_each(|(k, row)| box_row(d2_row(a + k), r, Edges::Cut, row));
         let at = |yy: usize| &means[(yy - a) * w..][..w];
         let (inv_sigma, sigma_i) = (self.inv_sigma, self.sigma_i);
         let texture = &mut self.texture[y0 * w..(y0 + rows) * w];
@@ -200,6 +213,15 @@ impl Chunks for Detail<'_> {
                         *g += t * (s - *g);
                     }
                 });
+        }
+        // the next chunk's means read from r rows above it on
+        let next_reads = (y0 + rows).saturating_sub(r);
+        while let Some((c0, rows)) = self.d2.front() {
+            if c0 + rows.len() / w.max(1) > next_reads {
+                break;
+            }
+            let (_, rows) = self.d2.pop_front().expect("a front");
+            self.spare.push(rows);
         }
     }
 }
@@ -306,7 +328,8 @@ mod tests {
 
     /// [`Detail`] fed chunk by chunk, in the order a pass over its guide feeds it (a chunk
     /// finished once the next is filtered), gives the bits of [`texture`] and
-    /// [`keep_detail`] over the whole planes.
+    /// [`keep_detail`] over the whole planes, holding the differences of two chunks at a
+    /// time between calls.
     #[test]
     fn detail_by_chunks_is_the_whole_planes_twin_bit_for_bit() {
         for (width, height) in [(19, 13), (7, 40), (5, 3), (1, 9)] {
@@ -333,6 +356,8 @@ mod tests {
                 let mut finish = |detail: &mut Detail, (y0, n): (usize, usize)| {
                     let mut results = rows(&g, y0, n);
                     detail.finish(y0, n, &mut results, &rows(&s, y0, n));
+                    // the chunk finished and the next are all it keeps of the differences
+                    assert!(detail.d2.len() <= 2, "{} chunks kept", detail.d2.len());
                     for (c, r) in results.iter().enumerate() {
                         got[(c * height + y0) * width..][..n * width].copy_from_slice(r);
                     }
