@@ -9,7 +9,7 @@
 
 use super::detail::ramp;
 use super::pass::{exp_neg, nonlocal_band_on};
-use super::planes::{edge_replicated, for_each_band};
+use super::planes::for_each_band;
 use crate::cpu::Isa;
 use rayon::prelude::*;
 
@@ -88,19 +88,69 @@ pub(crate) fn non_local_on(
     if nc == 0 || width == 0 || height == 0 {
         return;
     }
-    let source = Source::new(values, width, height);
     let centre = Centre {
         inv_level,
         sigma_i,
         texture,
     };
-    for_each_band(
-        values,
-        width,
-        BAND,
-        || Scratch::new(nc),
-        |scratch, y0, n, rows| nonlocal_band_on(isa, &source, &centre, y0, n, scratch, rows),
-    );
+    in_chunks(isa, CHUNK, values, width, height, &centre);
+}
+
+/// [`non_local_on`] of `centre` over `values`, `chunk` output rows at a time (at least
+/// [`PAD`]; the bits do not depend on it).
+fn in_chunks(
+    isa: Isa,
+    chunk: usize,
+    values: &mut [Vec<f32>],
+    width: usize,
+    height: usize,
+    centre: &Centre,
+) {
+    let nc = values.len();
+    // each chunk's results wait until the next chunk's source holds the rows they replace
+    let mut source = Source::empty(nc, width);
+    let mut pending: Option<(usize, Vec<Vec<f32>>)> = None;
+    let mut spare: Option<Vec<Vec<f32>>> = None;
+    for y0 in (0..height).step_by(chunk) {
+        let n = chunk.min(height - y0);
+        source.hold(values, height, y0, n);
+        if let Some((p0, done)) = pending.take() {
+            write_back(values, width, p0, &done);
+            spare = Some(done);
+        }
+        let mut out = spare
+            .take()
+            .unwrap_or_else(|| vec![vec![0f32; chunk * width]; nc]);
+        out.iter_mut().for_each(|o| o.truncate(n * width));
+        for_each_band(
+            &mut out,
+            width,
+            BAND,
+            || Scratch::new(nc),
+            |scratch, b0, bn, rows| {
+                nonlocal_band_on(isa, &source, centre, y0 + b0, bn, scratch, rows)
+            },
+        );
+        pending = Some((y0, out));
+    }
+    if let Some((p0, done)) = pending {
+        write_back(values, width, p0, &done);
+    }
+}
+
+/// Output rows the pass filters at a time: it reads a chunk's values from a copy of the
+/// rows the chunk reads ([`Source::hold`]), and writes its results back once the next
+/// chunk's copy is made, so that the frame holds one chunk's copy and results beside
+/// its planes, not a padded copy of every plane.
+const CHUNK: usize = 8 * BAND;
+// a chunk's results are read by the next chunk's copy at most
+const _: () = assert!(CHUNK >= PAD);
+
+/// `rows` (per plane, rows `width` long) over the planes `values` from row `y0`.
+fn write_back(values: &mut [Vec<f32>], width: usize, y0: usize, rows: &[Vec<f32>]) {
+    for (plane, rows) in values.iter_mut().zip(rows) {
+        plane[y0 * width..][..rows.len()].copy_from_slice(rows);
+    }
 }
 
 /// What the pass reads of each pixel as a centre, unpadded.
@@ -111,26 +161,54 @@ pub(crate) struct Centre<'a> {
     texture: &'a [f32],
 }
 
-/// The values and their luminance z, with [`PAD`] samples on every side repeating the
-/// edge.
+/// The values and their luminance z of the rows one chunk of output rows reads, with
+/// [`PAD`] samples on every side repeating the image's edge.
 pub(crate) struct Source {
     values: Vec<Vec<f32>>,
     z: Vec<f32>,
     stride: usize,
     width: usize,
+    /// The image row of the chunk's first output row: the copy's rows start [`PAD`] above.
+    top: usize,
 }
 
 impl Source {
-    fn new(planes: &[Vec<f32>], width: usize, height: usize) -> Source {
-        let stride = width + 2 * PAD;
-        let rows = height + 2 * PAD;
-        let values: Vec<Vec<f32>> = planes
-            .iter()
-            .map(|p| edge_replicated(p, width, height, PAD, |v| v))
-            .collect();
+    /// A source for planes `width` wide that holds no rows yet.
+    fn empty(nc: usize, width: usize) -> Source {
+        Source {
+            values: vec![Vec::new(); nc],
+            z: Vec::new(),
+            stride: width + 2 * PAD,
+            width,
+            top: 0,
+        }
+    }
+
+    /// Holds what output rows `y0` to `y0 + n` read of `planes` (`height` rows): rows
+    /// `y0 − PAD` to `y0 + n + PAD`, each clamped to the image, and PAD columns on either
+    /// side, repeating the edge (those rows of [`super::planes::edge_replicated`]).
+    fn hold(&mut self, planes: &[Vec<f32>], height: usize, y0: usize, n: usize) {
+        let (width, stride) = (self.width, self.stride);
+        let rows = n + 2 * PAD;
+        let copy = |plane: &[f32], row: &mut [f32], k: usize| {
+            let y = (y0 as isize + k as isize - PAD as isize).clamp(0, height as isize - 1);
+            let inside = &mut row[PAD..][..width];
+            inside.copy_from_slice(&plane[y as usize * width..][..width]);
+            let (first, last) = (inside[0], inside[width - 1]);
+            row[..PAD].iter_mut().for_each(|v| *v = first);
+            row[PAD + width..].iter_mut().for_each(|v| *v = last);
+        };
+        for (held, plane) in self.values.iter_mut().zip(planes) {
+            held.resize(stride * rows, 0.0);
+            held.par_chunks_exact_mut(stride)
+                .enumerate()
+                .for_each(|(k, row)| copy(plane, row, k));
+        }
         let inv_nc = 1.0 / planes.len() as f32;
-        let mut z = vec![0f32; stride * rows];
-        z.par_chunks_exact_mut(stride)
+        let values = &self.values;
+        self.z.resize(stride * rows, 0.0);
+        self.z
+            .par_chunks_exact_mut(stride)
             .enumerate()
             .for_each(|(yy, row)| {
                 for (c, plane) in values.iter().enumerate() {
@@ -143,18 +221,14 @@ impl Source {
                 }
                 row.iter_mut().for_each(|o| *o *= inv_nc);
             });
-        Source {
-            values,
-            z,
-            stride,
-            width,
-        }
+        self.top = y0;
     }
 
-    /// Row `y` (from −PAD) of `plane`, from column −PAD.
+    /// Row `y` of the image (from −PAD, within the rows held) of `plane`, from column
+    /// −PAD.
     #[inline(always)]
     fn row<'a>(&self, plane: &'a [f32], y: isize) -> &'a [f32] {
-        let start = (y + PAD as isize) as usize * self.stride;
+        let start = (y + PAD as isize - self.top as isize) as usize * self.stride;
         &plane[start..start + self.stride]
     }
 }
@@ -398,6 +472,8 @@ mod tests {
             (9, 1, 4),
             (40, 17, 2),
             (TILE + 45, 4, 3),
+            // more than two chunks, the last cut short
+            (11, 2 * CHUNK + 5, 3),
         ] {
             let v = planes(w, h, nc, 31);
             // noise levels from small to large against the planes' differences, and
@@ -416,6 +492,47 @@ mod tests {
                 non_local_on(isa, &mut got, w, h, &inv, 2.1, &q);
                 got
             });
+        }
+    }
+
+    /// The chunks the pass is cut into change no bit: a frame in one chunk (the whole
+    /// frame's copy), in chunks of the least height, of a band, and of the pass's own,
+    /// on frames a chunk tall, one row more, and several chunks tall.
+    #[test]
+    fn non_local_gives_the_same_bits_in_any_chunks() {
+        for (w, h, nc) in [
+            (13, CHUNK, 3),
+            (7, CHUNK + 1, 1),
+            (20, 2 * CHUNK + 9, 3),
+            (6, 19, 4),
+        ] {
+            let v = planes(w, h, nc, 47);
+            let inv: Vec<f32> = planes(w, h, 1, 48)[0]
+                .iter()
+                .map(|x| 4.0 + 8.0 * x)
+                .collect();
+            let tex: Vec<f32> = planes(w, h, 1, 49)[0].iter().map(|x| 0.1 * x).collect();
+            let centre = Centre {
+                inv_level: &inv,
+                sigma_i: 2.1,
+                texture: &tex,
+            };
+            let run = |chunk: usize| {
+                let mut out = v.clone();
+                in_chunks(Isa::detect(), chunk, &mut out, w, h, &centre);
+                out.iter()
+                    .flatten()
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            let whole = run(h);
+            assert_ne!(
+                whole,
+                v.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+            for chunk in [PAD, BAND, CHUNK] {
+                assert_eq!(run(chunk), whole, "{w}×{h}, chunks of {chunk}");
+            }
         }
     }
 
