@@ -154,11 +154,7 @@ impl Features {
     /// information.
     pub(crate) fn wide(&self, channels: usize) -> Option<Wide<'_>> {
         let scale = self.albedo_scale.filter(|_| self.albedo_carries)?;
-        // the regression's reading point is the filtered albedo, made for an RGB beauty
-        let demodulate = (channels == 3 && self.target.len() == 3).then(|| Demodulation {
-            albedo: &self.target[..],
-            scale,
-        });
+        let demodulate = self.demodulation(channels);
         // a demodulated frame has its texture divided out: the albedo need only keep
         // materials apart
         let albedo_tolerance = if demodulate.is_some() {
@@ -180,6 +176,18 @@ impl Features {
             })
             .collect();
         Some(Wide { guards, demodulate })
+    }
+
+    /// The filtered albedo the wide pass's values are divided by ([`Features::wide`]): for
+    /// an RGB beauty (`channels`) with an albedo that carries information. It reads the
+    /// albedo the regression reads its fit at, not the feature planes.
+    pub(crate) fn demodulation(&self, channels: usize) -> Option<Demodulation<'_>> {
+        let scale = self.albedo_scale.filter(|_| self.albedo_carries)?;
+        // the regression's reading point is the filtered albedo, made for an RGB beauty
+        (channels == 3 && self.target.len() == 3).then(|| Demodulation {
+            albedo: &self.target[..],
+            scale,
+        })
     }
 
     /// Whether the frame has an albedo that carries information (its spread reaches the

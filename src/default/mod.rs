@@ -101,9 +101,8 @@ pub(crate) fn run_owned(
 ) -> Result<Denoised> {
     let (space, entered) = enter(&input, p, None)?;
     input.color = Vec::new();
-    let frame = prepare_working(space, entered, &guides, p, false, None)?;
-    // the second pass reads the feature planes, not the guides
-    drop(guides);
+    // the guides go once the feature planes are made from them
+    let frame = prepare_working(space, entered, guides, p, false, None)?;
     finish(&input, Held::Given(Box::new(frame)), p)
 }
 
@@ -168,7 +167,7 @@ pub(crate) fn prepare(
     given: Option<&Globals>,
 ) -> Result<Prepared> {
     let (space, entered) = enter(input, p, given)?;
-    prepare_working(space, entered, guides, p, false, given)
+    prepare_working(space, entered, Cow::Borrowed(guides), p, false, given)
 }
 
 /// Stage 3.1 of `input`: its linear values ÷ the exposure (that of `given`, or its own),
@@ -236,7 +235,7 @@ fn cleaned(
 fn prepare_working(
     space: Working,
     entered: working::Entered,
-    guides: &Guides,
+    guides: Cow<Guides>,
     p: &Params,
     accumulated: bool,
     given: Option<&Globals>,
@@ -293,7 +292,7 @@ fn prepare_working(
             spread
         });
         Features::new(
-            guides,
+            &guides,
             (w, h, nc),
             pad,
             noise,
@@ -301,6 +300,9 @@ fn prepare_working(
             given.map(|g| g.albedo_carries),
         )
     };
+    // the passes read the feature planes, not the guides: given ones go now, before the
+    // first pass's planes are made
+    drop(guides);
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
     let first_guide = if roots {
@@ -589,7 +591,8 @@ pub(crate) fn finish_temporal(
         normal,
         motion: None,
     };
-    let mut acc = prepare_working(centre.space.clone(), entered, &accumulated, p, true, None)?;
+    let accumulated = Cow::Owned(accumulated);
+    let mut acc = prepare_working(centre.space.clone(), entered, accumulated, p, true, None)?;
     // pass 3 (3.5) gives way where the centre frame alone shows texture: with a measure
     // of the accumulation's own (its first pass's two results against its own noise
     // level) the still Mitsuba shot lost 0.14 and 0.21 dB at --temporal 2 and 4 against
@@ -723,6 +726,13 @@ impl Held<'_> {
             p.guide = Vec::new();
         }
     }
+
+    /// Lets the feature planes of a given frame go (a lent one keeps them).
+    fn release_features(&mut self) {
+        if let Held::Given(p) = self {
+            p.features.planes = Vec::new();
+        }
+    }
 }
 
 /// The second pass of `centre`, taking samples also from `converted`, neighbouring frames
@@ -809,8 +819,13 @@ fn second_pass(
             if let Some(d) = &wide.demodulate {
                 d.divide(&mut out);
             }
-            wide::wide_pass(&mut out, w, h, &wide.guards);
-            if let Some(d) = &wide.demodulate {
+            // its copy of the guards is all the iterations read of the feature planes
+            let guards = wide::Guards::new(&wide.guards, w, h);
+            drop(wide);
+            centre.release_features();
+            wide::wide_pass_guarded(&mut out, w, h, &guards);
+            drop(guards);
+            if let Some(d) = centre.features.demodulation(nc) {
                 d.multiply(&mut out);
             }
             give_back(&mut out, given, &space);

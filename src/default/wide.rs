@@ -101,27 +101,68 @@ pub(crate) fn wide_pass(values: &mut [Vec<f32>], width: usize, height: usize, gu
 
 /// [`wide_pass`] with its row loop built for `isa`.
 fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, guards: &[Guard]) {
+    let guards = Guards::new(guards, width, height);
+    guarded_on(isa, values, width, height, &guards);
+}
+
+/// The guards of a wide pass in the bordered form its iterations read: a copy, so that
+/// the feature planes they come from may go before the iterations run.
+pub(crate) struct Guards {
+    planes: Extended,
+    inv_tolerance: Vec<f32>,
+}
+
+impl Guards {
+    /// The copy of `guards`, planes `width × height` (their interiors).
+    pub(crate) fn new(guards: &[Guard], width: usize, height: usize) -> Guards {
+        let guard_rows: Vec<Vec<&[f32]>> = guards.iter().map(|g| g.plane.rows()).collect();
+        let planes = if width == 0 || height == 0 {
+            // nothing to filter ([`guarded_on`] returns at once)
+            Extended::zeros(guards.len(), width, 0)
+        } else {
+            Extended::new(&guard_rows, width, height)
+        };
+        Guards {
+            planes,
+            inv_tolerance: guards.iter().map(|g| g.inv_tolerance).collect(),
+        }
+    }
+}
+
+/// [`wide_pass`] guarded by a copy made before ([`Guards::new`]).
+pub(crate) fn wide_pass_guarded(
+    values: &mut [Vec<f32>],
+    width: usize,
+    height: usize,
+    guards: &Guards,
+) {
+    guarded_on(Isa::detect(), values, width, height, guards);
+}
+
+/// [`wide_pass_guarded`] with its row loop built for `isa`. The values' own planes are
+/// let go while the iterations run (they read and write bordered copies) and made again
+/// for the result, once the iterations' second set of planes is freed.
+fn guarded_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, guards: &Guards) {
     let nc = values.len();
     if nc == 0 || width == 0 || height == 0 {
         return;
     }
-    let guard_rows: Vec<Vec<&[f32]>> = guards.iter().map(|g| g.plane.rows()).collect();
-    let guard_planes = Extended::new(&guard_rows, width, height);
-    let inv_tolerance: Vec<f32> = guards.iter().map(|g| g.inv_tolerance).collect();
+    let (guard_planes, inv_tolerance) = (&guards.planes, &guards.inv_tolerance[..]);
     // two sets of planes made once, each iteration reading one and writing the other
     // (and the colour term's z taken from the values as it reads them), instead of two
     // fresh bordered copies and a result buffer at every iteration: in a fresh process
     // new pages cost about as much as the arithmetic done on them
     let value_rows: Vec<Vec<&[f32]>> = values.iter().map(|p| rows(p, width)).collect();
     let mut current = Extended::new(&value_rows, width, height);
+    values.iter_mut().for_each(|p| *p = Vec::new());
     let mut next = Extended::zeros(nc, width, height);
     for level in 0..LEVELS {
         let level = Level {
             step: 1 << level,
             width,
             values: &current,
-            guards: &guard_planes,
-            inv_tolerance: &inv_tolerance,
+            guards: guard_planes,
+            inv_tolerance,
         };
         let per_task = (height / (4 * rayon::current_num_threads())).clamp(1, TASK_ROWS);
         strided_tasks(next.rows_inside_mut(height).collect(), level.step, per_task)
@@ -135,7 +176,9 @@ fn wide_pass_on(isa: Isa, values: &mut [Vec<f32>], width: usize, height: usize, 
         next.repeat_end_rows(height);
         std::mem::swap(&mut current, &mut next);
     }
+    drop(next);
     for (c, plane) in values.iter_mut().enumerate() {
+        *plane = vec![0f32; width * height];
         plane
             .par_chunks_mut(width)
             .enumerate()
