@@ -63,7 +63,8 @@ fn the_memory_estimate_covers_the_real_peak_of_every_method() {
         // non-local pass and the texture measure hold chunks rather than planes, the
         // default preset's peak on the big frame fell from 138 to 131 MB while its
         // estimate stayed at 229 MB: 1.74-1.8 times (an estimate for that preset alone
-        // waits on the bands' peaks being measured again with it).
+        // waits on the bands' peaks being measured again with it). With render passes
+        // (room_hd) the estimate counts what the wide pass frees: 1.4 times.
         let paper = extra.contains(&"paper");
         let bound = if paper { 2.4 } else { 2.0 };
         assert!(

@@ -261,18 +261,17 @@ fn uses_passes(method: &Method) -> bool {
 }
 
 /// Float planes the render passes may take beside the beauty while the frame is filtered:
-/// albedo and normal (3 each, as read and as the library's working copy of the albedo).
-/// Depth is read only to be reported, and its plane let go on reading.
+/// the feature planes of albedo and normal (3 each) and the filtered albedo (3). The
+/// passes as read go once the feature planes are made, and the wide pass (with an albedo,
+/// docs/algorithm.md 4.4) frees the feature planes and the working values for its own
+/// bordered copies of them, so it holds no more. Depth is read only to be reported, and
+/// its plane let go on reading. Measured (2026-12-25), the whole-frame estimate with
+/// passes is 1.2–1.4 times the peak RSS (room renders from 960×540 to 3840×2880, and
+/// `--temporal 2` at 1920×1080).
 const PASS_PLANES: u64 = 9;
 /// Float planes a motion pass takes (read with --temporal only): 4 as read, and 2 of the
 /// displacement (whole pixels) of each neighbour moved along them.
 const MOTION_PLANES: u64 = 6;
-/// Float planes the wide pass takes with an albedo (docs/algorithm.md 4.4): a bordered
-/// copy of the 6 feature planes, and per colour channel 3 (the values and their z,
-/// bordered, and the next iteration's result).
-const WIDE_GUARD_PLANES: u64 = 6;
-/// See [`WIDE_GUARD_PLANES`].
-const WIDE_PLANES_PER_CHANNEL: u64 = 3;
 
 /// What a frame needs at its peak, and how it is filtered to stay within the memory limit.
 struct Need {
@@ -307,10 +306,7 @@ fn frame_need(
     let planes = fp.color_channels as u64 + u64::from(fp.has_alpha);
     let passes = uses_passes(method) && args.passes.may_read() && may_hold_passes(job, args);
     let pass_planes = if passes {
-        PASS_PLANES
-            + WIDE_GUARD_PLANES
-            + WIDE_PLANES_PER_CHANNEL * fp.color_channels as u64
-            + if args.temporal > 0 { MOTION_PLANES } else { 0 }
+        PASS_PLANES + if args.temporal > 0 { MOTION_PLANES } else { 0 }
     } else {
         0
     };
