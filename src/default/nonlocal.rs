@@ -121,7 +121,7 @@ fn in_chunks(
         let mut out = spare
             .take()
             .unwrap_or_else(|| vec![vec![0f32; chunk * width]; nc]);
-        out.iter_mut().for_each(|o| o.truncate(n * width));
+        out.iter_mut().for_each(|o| o.resize(n * width, 0.0));
         for_each_band(
             &mut out,
             width,
