@@ -266,7 +266,7 @@ fn uses_passes(method: &Method) -> bool {
 /// docs/algorithm.md 4.4) frees the feature planes and the working values for its own
 /// bordered copies of them, so it holds no more. Depth is read only to be reported, and
 /// its plane let go on reading. Measured (2026-12-25), the whole-frame estimate with
-/// passes is 1.2–1.4 times the peak RSS (room renders from 960×540 to 3840×2880, and
+/// passes is 1.2–1.45 times the peak RSS (room renders from 960×540 to 3840×2880, and
 /// `--temporal 2` at 1920×1080).
 const PASS_PLANES: u64 = 9;
 /// Float planes a motion pass takes (read with --temporal only): 4 as read, and 2 of the
