@@ -59,14 +59,12 @@ fn the_memory_estimate_covers_the_real_peak_of_every_method() {
         // The largest phase, not the sum of reading, filtering and writing, which is 2.2
         // times the peak here with the default preset (2.4 times at 7680x4320). Measured:
         // 1.35-1.68 times the peak, and 1.83-2.14 for the paper preset, which holds less
-        // than the four working planes a channel counted for either preset. Since the
-        // non-local pass and the texture measure hold chunks rather than planes, the
-        // default preset's peak on the big frame fell from 138 to 131 MB while its
-        // estimate stayed at 229 MB: 1.74-1.8 times (an estimate for that preset alone
-        // waits on the bands' peaks being measured again with it). With render passes
-        // (room_hd) the estimate counts what the wide pass frees: 1.4 times.
+        // than the four working planes a channel counted for either preset. The default
+        // preset's own estimate leaves out the input's colour planes, which it lets go
+        // before its peak, when it reads no render passes: 1.45 times on the big frame
+        // (1.74-1.8 with them counted, once its peak fell); with passes (room_hd) 1.4.
         let paper = extra.contains(&"paper");
-        let bound = if paper { 2.4 } else { 2.0 };
+        let bound = if paper { 2.4 } else { 1.8 };
         assert!(
             (estimate as f64) < bound * peak as f64,
             "{what}: estimate {estimate} for a peak of {peak}"

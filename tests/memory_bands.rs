@@ -62,8 +62,9 @@ fn a_frame_too_large_for_the_limit_is_filtered_in_bands_within_it() {
         "{probe}"
     );
 
-    // the whole frame's estimate is 229 MB: a limit below it bands the frame
-    let limit = 200u64 << 20;
+    // the whole frame's estimate is 191 MB (229 MB while it counted the input's colour
+    // planes, which the default preset lets go): a limit below it bands the frame
+    let limit = 170u64 << 20;
     let out = d.path().join("o.exr");
     let run = awam(&[
         &"denoise",

@@ -238,16 +238,16 @@ fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
 
 /// Memory a frame's filtering takes besides what reading it leaves, in float planes per
 /// colour channel: the filter's working planes and the output (alpha passes through, one
-/// plane in the output). Chosen from the peak RSS of whole runs (README, Guarantees),
-/// where the estimate is the largest of reading, filtering and writing: on a 4096x4096
-/// float RGB frame (beauty 0.20 GB) AWAM-MC holds at most about three planes a channel at
-/// any moment (docs/algorithm.md 3.7; a fourth covers their borders and a band's halo),
-/// peaking at 0.64 GB (default preset) and 0.53 GB (paper) against an estimate of 1.07
-/// GB. The baselines hold up to four (the 0-255 values they filter, a bordered copy, the
-/// output's rows and planes), and a fifth covers the bordered copy's margin at large radii
-/// and the allocator's: the bilateral filter peaks at 1.01 GB, the median and Gaussian at
-/// 0.81 GB, against 1.27 GB (non-local means 0.13 GB on a 1920x1080 frame against 0.19
-/// GB).
+/// plane in the output). Chosen from the peak RSS of whole runs (README, Guarantees), where
+/// the estimate is the largest of reading, filtering and writing: on a 4096x4096 float RGB
+/// frame (beauty 0.20 GB) AWAM-MC holds at most about three planes a channel at any moment
+/// (docs/algorithm.md 3.7; a fourth covers their borders and a band's halo), peaking at
+/// 0.62 GB (default preset) and 0.53 GB (paper) against estimates of 0.87 and 1.07 GB (the
+/// default preset's without the input's colour planes, [`frame_need`]). The baselines hold
+/// up to four (the 0-255 values they filter, a bordered copy, the output's rows and
+/// planes), and a fifth covers the bordered copy's margin at large radii and the
+/// allocator's: the bilateral filter peaks at 1.01 GB, the median and Gaussian at 0.81 GB,
+/// against 1.27 GB (non-local means 0.13 GB on a 1920x1080 frame against 0.19 GB).
 fn working_planes(method: &Method) -> u64 {
     match method {
         Method::Awam(_) => 4,
@@ -334,8 +334,17 @@ fn frame_need(
         } else {
             0
         });
+    // the default preset lets the input's colour planes go as it makes its working planes,
+    // before its peak; with render passes the planes made from them then join the
+    // working ones, so the input counts there (measured, README "Memory and large frames")
+    let let_go = if uses_passes(method) && !passes {
+        pixels.saturating_mul(4 * fp.color_channels as u64)
+    } else {
+        0
+    };
     let filtering = fp
         .released_bytes
+        .saturating_sub(let_go)
         .saturating_add(pixels.saturating_mul(per_pixel));
     let writing = fp
         .released_bytes
