@@ -53,37 +53,36 @@ fn reflect(i: usize, d: isize, n: usize) -> usize {
 }
 
 /// Points of a frame `width × height` (each an index and a value) spread along their rows
-/// by the Gaussian (reflected at the ends): the plane of rows blurred, each point added
-/// in the order given, and which rows hold anything. The points are few (fireflies): this
-/// costs a Gaussian's taps a point, not a pixel.
-fn across(points: &[(usize, f32)], width: usize, height: usize) -> (Vec<f32>, Vec<bool>) {
+/// by the Gaussian (reflected at the ends): per row, the row blurred, each point added in
+/// the order given, or none where no point lies. The points are few (fireflies): this
+/// costs a Gaussian's taps a point, not a pixel, and holds only the rows that have points
+/// (a whole plane of them had set the default preset's peak at 3840×2160, 33 MB).
+fn across(points: &[(usize, f32)], width: usize, height: usize) -> Vec<Option<Vec<f32>>> {
     let g = kernel();
-    let mut out = vec![0f32; width * height];
-    let mut busy = vec![false; height];
+    let mut out: Vec<Option<Vec<f32>>> = vec![None; height];
     for &(i, v) in points {
         if v == 0.0 {
             continue;
         }
         let (x, y) = (i % width, i / width);
-        busy[y] = true;
-        let row = &mut out[y * width..][..width];
+        let row = out[y].get_or_insert_with(|| vec![0f32; width]);
         for (k, &gk) in g.iter().enumerate() {
             row[reflect(x, k as isize - RADIUS as isize, width)] += gk * v;
         }
     }
-    (out, busy)
+    out
 }
 
 /// The Gaussian down the columns of `rows` (from [`across`]) at every pixel, each sum over
 /// the rows in one fixed order, rows that hold nothing skipped.
-fn down(rows: &[f32], busy: &[bool], width: usize, height: usize) -> Vec<f32> {
+fn down(rows: &[Option<Vec<f32>>], width: usize, height: usize) -> Vec<f32> {
     let g = kernel();
     let mut out = vec![0f32; width * height];
     out.par_chunks_mut(width).enumerate().for_each(|(y, out)| {
         for (k, &gk) in g.iter().enumerate() {
             let yy = reflect(y, k as isize - RADIUS as isize, height);
-            if busy[yy] {
-                for (o, &v) in out.iter_mut().zip(&rows[yy * width..][..width]) {
+            if let Some(row) = &rows[yy] {
+                for (o, &v) in out.iter_mut().zip(row) {
                     *o += gk * v;
                 }
             }
@@ -93,13 +92,13 @@ fn down(rows: &[f32], busy: &[bool], width: usize, height: usize) -> Vec<f32> {
 }
 
 /// [`down`] with the weights `g` ([`kernel`]) at the one pixel `i`, in the same order.
-fn down_at(g: &[f32], rows: &[f32], busy: &[bool], width: usize, height: usize, i: usize) -> f32 {
+fn down_at(g: &[f32], rows: &[Option<Vec<f32>>], width: usize, height: usize, i: usize) -> f32 {
     let (x, y) = (i % width, i / width);
     let mut s = 0f32;
     for (k, &gk) in g.iter().enumerate() {
         let yy = reflect(y, k as isize - RADIUS as isize, height);
-        if busy[yy] {
-            s += gk * rows[yy * width + x];
+        if let Some(row) = &rows[yy] {
+            s += gk * row[x];
         }
     }
     s
@@ -108,8 +107,7 @@ fn down_at(g: &[f32], rows: &[f32], busy: &[bool], width: usize, height: usize, 
 /// The points blurred by the Gaussian, rows then columns (reflected at the edges, so that
 /// the total is kept).
 fn blur(points: &[(usize, f32)], width: usize, height: usize) -> Vec<f32> {
-    let (rows, busy) = across(points, width, height);
-    down(&rows, &busy, width, height)
+    down(&across(points, width, height), width, height)
 }
 
 /// What [`given_back`] gives back: per colour channel the points (an index and a value)
@@ -175,14 +173,14 @@ pub(crate) fn given_back(
             .map(|(_, &gk)| gk)
             .sum()
     };
-    let (rows, busy) = across(&marks, width, height);
+    let rows = across(&marks, width, height);
     // each firefly's share on its own (in parallel, collected in order)
     let all: Vec<&(usize, Vec<f32>)> = frames.iter().flatten().collect();
     let shares: Vec<f32> = all
         .par_iter()
         .map(|(i, _)| {
             let own = fold(i % width, width) * fold(i / width, height);
-            let density = down_at(&g, &rows, &busy, width, height, *i);
+            let density = down_at(&g, &rows, width, height, *i);
             let count = (density - at[i] * (own - lone)) / lone;
             ((count - FLOOR_FIREFLIES) / (FULL_FIREFLIES - FLOOR_FIREFLIES)).clamp(0.0, 1.0)
         })

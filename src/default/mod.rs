@@ -99,8 +99,9 @@ pub(crate) fn run_owned(
     guides: std::borrow::Cow<Guides>,
     p: &Params,
 ) -> Result<Denoised> {
-    let (space, entered) = enter(&input, p, None)?;
-    input.color = Vec::new();
+    let linear = linear(&input, p, None)?;
+    // z is made in the input's planes: the frame holds two sets of planes here, not three
+    let (space, entered) = linear.enter_into(std::mem::take(&mut input.color));
     // the guides go once the feature planes are made from them
     let frame = prepare_working(space, entered, guides, p, false, None)?;
     finish(&input, Held::Given(Box::new(frame)), p)
@@ -166,17 +167,14 @@ pub(crate) fn prepare(
     p: &Params,
     given: Option<&Globals>,
 ) -> Result<Prepared> {
-    let (space, entered) = enter(input, p, given)?;
+    let (space, entered) = linear(input, p, given)?.enter();
     prepare_working(space, entered, Cow::Borrowed(guides), p, false, given)
 }
 
-/// Stage 3.1 of `input`: its linear values ÷ the exposure (that of `given`, or its own),
-/// padded for the passes, and z = √ of them.
-fn enter(
-    input: &Image,
-    p: &Params,
-    given: Option<&Globals>,
-) -> Result<(Working, working::Entered)> {
+/// Stage 3.1 of `input`, the half that reads it: its linear values, padded for the
+/// passes, and the working space with the exposure of `given`, or its own. Their
+/// [`working::Linear::enter`] is the values ÷ the exposure and z = √ of them.
+fn linear(input: &Image, p: &Params, given: Option<&Globals>) -> Result<working::Linear> {
     let nc = input.color.len();
     if !(1..=4).contains(&nc) {
         return Err(Error::Unsupported(format!(
@@ -184,7 +182,7 @@ fn enter(
         )));
     }
     let pad = p.max_window / 2;
-    Ok(Working::enter(input, pad, p.kappa, given.map(|g| g.scale)))
+    Ok(Working::linear(input, pad, p.kappa, given.map(|g| g.scale)))
 }
 
 /// The statistics the default preset takes over the whole image (docs/algorithm.md 3.7):

@@ -1,7 +1,7 @@
 //! The local noise level (docs/algorithm.md 3.4), which sets every photometric weight's
 //! scale: σ_I is a multiple of it.
 
-use super::planes::{box_mean_into, replicated_row, Edges};
+use super::planes::{box_columns, box_row, replicated_row, Edges};
 use rayon::prelude::*;
 
 /// Floor of the local noise level in z units (z is about 1 at the image's median level),
@@ -25,10 +25,15 @@ pub(crate) fn inverse_noise_sigma(
     gain: f32,
 ) -> Vec<f32> {
     let nc = z.len() as f32;
-    let mut e2 = vec![0f32; width * height];
-    e2.par_chunks_mut(width).enumerate().for_each_init(
-        || (vec![0f32; 4 * width], vec![0f32; 3 * (width + 2)]),
-        |(acc, rows), (y, row)| {
+    // each row's energy is only read by its own row's means along the row: it is made
+    // row by row into scratch, and only those means make a plane
+    let mut tmp = vec![0f32; width * height];
+    tmp.par_chunks_mut(width).enumerate().for_each_init(
+        || {
+            let rows = vec![0f32; 3 * (width + 2)];
+            (vec![0f32; 4 * width], rows, vec![0f32; width])
+        },
+        |(acc, rows, e2), (y, means)| {
             acc.iter_mut().for_each(|v| *v = 0.0);
             for p in z {
                 for (r, out) in rows.chunks_exact_mut(width + 2).enumerate() {
@@ -53,24 +58,24 @@ pub(crate) fn inverse_noise_sigma(
                     }
                 }
             }
-            for (x, o) in row.iter_mut().enumerate() {
+            for (x, o) in e2.iter_mut().enumerate() {
                 let best = acc[x]
                     .min(acc[width + x])
                     .min(acc[2 * width + x])
                     .min(acc[3 * width + x]);
                 *o = gain * best / nc;
             }
+            box_row(e2, NOISE_RADIUS, Edges::Cut, means);
         },
     );
-    let mut tmp = vec![0f32; width * height];
+    // the 7×7 mean's second half, down the columns
     let mut inv = vec![0f32; width * height];
-    box_mean_into(
-        &e2,
+    box_columns(
+        &tmp,
         width,
         height,
         NOISE_RADIUS,
         Edges::Cut,
-        &mut tmp,
         inv.chunks_exact_mut(width).collect(),
         |v| (1.0 / (sigma_i * (v.sqrt() + NOISE_FLOOR))).min(f32::MAX),
     );

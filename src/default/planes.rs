@@ -283,7 +283,7 @@ pub(crate) fn box_row(src: &[f32], r: usize, edges: Edges, row: &mut [f32]) {
 
 /// The second half of [`box_mean_into`]: `f` of the means of `tmp`'s row means down the
 /// columns, into the rows `out`.
-fn box_columns(
+pub(crate) fn box_columns(
     tmp: &[f32],
     width: usize,
     height: usize,

@@ -39,6 +39,62 @@ pub(crate) struct Entered {
     pub(crate) counts: Counts,
 }
 
+/// An image's linear planes and its working space, not yet divided by the exposure:
+/// [`Working::linear`], which [`Linear::enter`] takes into the working space.
+pub(crate) struct Linear {
+    space: Working,
+    planes: Vec<Padded>,
+    counts: Counts,
+}
+
+impl Linear {
+    /// The planes ÷ the exposure scale, held at [`VALUE_MAX`], and their `z = √v`.
+    pub(crate) fn enter(self) -> (Working, Entered) {
+        self.enter_into(Vec::new())
+    }
+
+    /// [`Linear::enter`] with z made in `planes` (cleared), as far as there are planes
+    /// given: those of an input let go, rather than new ones, which the C library would
+    /// take from memory kept for the next, larger request (its threshold for mapping a
+    /// request from the system rises with each mapped block freed), so the process peaked
+    /// higher (93 against 84 MB at 1920×1080).
+    pub(crate) fn enter_into(self, mut planes: Vec<Vec<f32>>) -> (Working, Entered) {
+        let Linear {
+            space,
+            planes: mut lin,
+            counts,
+        } = self;
+        let s = space.scale;
+        let w = lin.first().map_or(0, |p| p.width);
+        let n = lin.first().map_or(0, |p| p.width * p.height);
+        let mut z: Vec<Vec<f32>> = Vec::with_capacity(lin.len());
+        planes.truncate(lin.len());
+        planes.reverse();
+        for plane in lin.iter_mut() {
+            let mut zp = planes.pop().unwrap_or_default();
+            zp.clear();
+            zp.resize(n, 0.0);
+            plane
+                .rows_mut()
+                .into_par_iter()
+                .zip(zp.par_chunks_exact_mut(w.max(1)))
+                .for_each(|(v, z)| {
+                    for (v, z) in v.iter_mut().zip(z) {
+                        *v = (*v / s).min(VALUE_MAX);
+                        *z = v.sqrt();
+                    }
+                });
+            z.push(zp);
+        }
+        let entered = Entered {
+            linear: lin,
+            z,
+            counts,
+        };
+        (space, entered)
+    }
+}
+
 impl Working {
     /// Takes `input` into the working space, its planes padded by `pad` (`κ` kept for
     /// [`Working::to_power`] and the inverses), divided by the exposure `scale` if given (a
@@ -49,38 +105,27 @@ impl Working {
         kappa: f64,
         scale: Option<f32>,
     ) -> (Working, Entered) {
-        let (w, h) = (input.width, input.height);
-        let n = w * h;
-        let (mut lin, counts) = linear_planes(input, pad);
+        Working::linear(input, pad, kappa, scale).enter()
+    }
+
+    /// The half of [`Working::enter`] that reads `input`: its linear planes and the
+    /// working space. [`Linear::enter`] makes the rest from them alone, so that an input
+    /// the caller may let go can go before the second half's planes are made.
+    pub(crate) fn linear(input: &Image, pad: usize, kappa: f64, scale: Option<f32>) -> Linear {
+        let (planes, counts) = linear_planes(input, pad);
         // Exposure: a power of two, so that the division is exact and 2^k·input gives the
         // same work bit for bit.
-        let s = scale.unwrap_or_else(|| exposure_scale(&lin));
-        let mut z: Vec<Vec<f32>> = Vec::with_capacity(lin.len());
-        for plane in lin.iter_mut() {
-            let mut zp = vec![0f32; n];
-            plane
-                .rows_mut()
-                .into_par_iter()
-                .zip(zp.par_chunks_exact_mut(w))
-                .for_each(|(v, z)| {
-                    for (v, z) in v.iter_mut().zip(z) {
-                        *v = (*v / s).min(VALUE_MAX);
-                        *z = v.sqrt();
-                    }
-                });
-            z.push(zp);
-        }
+        let scale = scale.unwrap_or_else(|| exposure_scale(&planes));
         let space = Working {
-            scale: s,
+            scale,
             kappa,
             srgb: input.transfer == Transfer::Srgb255,
         };
-        let entered = Entered {
-            linear: lin,
-            z,
+        Linear {
+            space,
+            planes,
             counts,
-        };
-        (space, entered)
+        }
     }
 
     /// The exposure scale linear values are divided by.

@@ -159,7 +159,7 @@ pub(crate) fn run_over_values<F: Fn(f32) -> f32 + Sync>(
 
 /// Rows a pass over its own guide ([`run_over_guide`]) filters between writes: at least
 /// the window's radius, so that a chunk's rows are read by the next chunk at most.
-pub(crate) const CHUNK_ROWS: usize = 64;
+pub(crate) const CHUNK_ROWS: usize = 32;
 
 /// Where a pass reads its guide and writes its results.
 enum Target<'g, 'o> {
