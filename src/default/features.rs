@@ -14,6 +14,7 @@ use super::wide::{
 };
 use crate::guides::Guides;
 use rayon::prelude::*;
+use std::borrow::Cow;
 
 /// The albedo's scale is this many times the frame's median noise level (in z units, about
 /// 0.34 at 2 spp and 0.08 at 32 spp on the box-filtered checker fixture). It is loose
@@ -86,9 +87,11 @@ impl Features {
     /// The feature planes of `guides` for a `width × height` frame of `channels` colour
     /// channels with a border of `pad`, whose median noise level (in z units) is `noise`;
     /// whether the albedo carries information is `carries` if given (a band of a frame
-    /// takes the whole frame's, [`carries`]), else found from its `spread`.
+    /// takes the whole frame's, [`carries`]), else found from its `spread`. Guides that
+    /// are its own to let go it lets go as it goes: the albedo once its planes are made,
+    /// before the normal's are (a frame's planes less at the peak with both passes).
     pub(crate) fn new(
-        guides: &Guides,
+        guides: Cow<Guides>,
         (width, height, channels): (usize, usize, usize),
         pad: usize,
         noise: f32,
@@ -104,12 +107,8 @@ impl Features {
             let scale = (ALBEDO_PER_NOISE * noise).clamp(ALBEDO_MIN, ALBEDO_MAX);
             albedo_scale = Some(scale);
             let inv = 1.0 / scale;
-            planes.extend(
-                albedo
-                    .iter()
-                    .map(|p| Padded::map(p, width, height, pad, |v| inv * unit_albedo(v))),
-            );
-            // the regression's (an RGB beauty's, fitted channel by channel) reading point
+            // the regression's (an RGB beauty's, fitted channel by channel) reading point,
+            // first: the filter's own planes go before the feature planes are made
             if channels == 3 && albedo.len() == 3 {
                 let h = TARGET_PER_NOISE * noise;
                 // a frame without noise (or a level that is not a number) reads the fit at
@@ -123,6 +122,15 @@ impl Features {
                         .collect()
                 };
             }
+            planes.extend(
+                albedo
+                    .iter()
+                    .map(|p| Padded::map(p, width, height, pad, |v| inv * unit_albedo(v))),
+            );
+        }
+        let mut guides = guides;
+        if let Cow::Owned(given) = &mut guides {
+            given.albedo = None;
         }
         if let Some(normal) = &guides.normal {
             planes.extend(unit_normals(

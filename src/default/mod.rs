@@ -276,7 +276,10 @@ fn prepare_working(
         .collect();
     // 4: the render passes as feature planes of the second pass, scaled by the noise; where
     // they guard the edges, the colour term may be looser
+    // the passes read the feature planes, not the guides: given ones go as the feature
+    // planes are made from them, before the first pass's planes are
     let features = if !guides.has_features() {
+        drop(guides);
         Features::none()
     } else {
         let noise = given.map_or_else(
@@ -290,7 +293,7 @@ fn prepare_working(
             spread
         });
         Features::new(
-            &guides,
+            guides,
             (w, h, nc),
             pad,
             noise,
@@ -298,9 +301,6 @@ fn prepare_working(
             given.map(|g| g.albedo_carries),
         )
     };
-    // the passes read the feature planes, not the guides: given ones go now, before the
-    // first pass's planes are made
-    drop(guides);
     // 3.1: the values the power mean aggregates, v^κ
     let values = space.to_power(linear);
     let first_guide = if roots {
@@ -725,10 +725,12 @@ impl Held<'_> {
         }
     }
 
-    /// Lets the feature planes of a given frame go (a lent one keeps them).
-    fn release_features(&mut self) {
-        if let Held::Given(p) = self {
-            p.features.planes = Vec::new();
+    /// The feature planes of a given frame, taken from it (none of a lent one, which keeps
+    /// them).
+    fn take_features(&mut self) -> Option<Vec<Padded>> {
+        match self {
+            Held::Given(p) => Some(std::mem::take(&mut p.features.planes)),
+            Held::Lent(_) => None,
         }
     }
 }
@@ -817,10 +819,16 @@ fn second_pass(
             if let Some(d) = &wide.demodulate {
                 d.divide(&mut out);
             }
-            // its copy of the guards is all the iterations read of the feature planes
-            let guards = wide::Guards::new(&wide.guards, w, h);
-            drop(wide);
-            centre.release_features();
+            // its copy of the guards is all the iterations read of the feature planes: a
+            // given frame's go into it one by one
+            let guards = if let Held::Lent(_) = centre {
+                wide::Guards::new(&wide.guards, w, h)
+            } else {
+                let inv_tolerance = wide.guards.iter().map(|g| g.inv_tolerance).collect();
+                drop(wide);
+                let planes = centre.take_features().unwrap_or_default();
+                wide::Guards::of_planes(planes, inv_tolerance, w, h)
+            };
             wide::wide_pass_guarded(&mut out, w, h, &guards);
             drop(guards);
             if let Some(d) = centre.features.demodulation(nc) {

@@ -129,6 +129,36 @@ impl Guards {
     }
 }
 
+impl Guards {
+    /// [`Guards::new`] of feature planes it is given (`width × height` interiors), with
+    /// each guard's factor: each plane goes once it is copied, before the next is, so the
+    /// copy's pages come in as the planes' go.
+    pub(crate) fn of_planes(
+        planes: Vec<Padded>,
+        inv_tolerance: Vec<f32>,
+        width: usize,
+        height: usize,
+    ) -> Guards {
+        debug_assert_eq!(planes.len(), inv_tolerance.len());
+        if width == 0 || height == 0 {
+            let planes = Extended::zeros(planes.len(), width, 0);
+            return Guards {
+                planes,
+                inv_tolerance,
+            };
+        }
+        let mut e = Extended::zeros(planes.len(), width, height);
+        for (k, plane) in planes.into_iter().enumerate() {
+            e.copy_plane(k, &plane.rows(), width, height);
+        }
+        e.repeat_end_rows(height);
+        Guards {
+            planes: e,
+            inv_tolerance,
+        }
+    }
+}
+
 /// [`wide_pass`] guarded by a copy made before ([`Guards::new`]).
 pub(crate) fn wide_pass_guarded(
     values: &mut [Vec<f32>],
@@ -279,6 +309,21 @@ impl Extended {
             });
         e.repeat_end_rows(height);
         e
+    }
+
+    /// Plane `k`'s rows `rows` (`width` long, `height` of them), its sides repeated, as
+    /// [`Extended::new`] makes them; the rows above and below are left to
+    /// [`Extended::repeat_end_rows`].
+    fn copy_plane(&mut self, k: usize, rows: &[&[f32]], width: usize, height: usize) {
+        let planes = self.planes;
+        self.rows_inside_mut(height)
+            .enumerate()
+            .for_each(|(y, block)| {
+                let stride = block.len() / planes;
+                let row = &mut block[k * stride..][..stride];
+                row[BORDER..][..width].copy_from_slice(rows[y]);
+                repeat_sides(row, 1, width);
+            });
     }
 
     /// Rows 0 to `height` − 1, each the block of every plane's row.
@@ -507,6 +552,33 @@ mod tests {
                 wide_pass_on(isa, &mut got, w, h, &guards);
                 got
             });
+        }
+    }
+
+    /// Guards made of planes given to them, each let go as it is copied, are the copy
+    /// made of the same planes lent, bit for bit, borders and all.
+    #[test]
+    fn guards_of_given_planes_are_the_lent_planes_copy() {
+        for (w, h, n) in [(40, 37, 6), (5, 70, 3), (1, 9, 2), (9, 1, 6)] {
+            let guide = planes(w, h, n, 13);
+            let pad = |g: &Vec<f32>| Padded::map(g, w, h, 11, |v| v);
+            let padded: Vec<Padded> = guide.iter().map(pad).collect();
+            let factors: Vec<f32> = (0..n).map(|k| 0.5 + k as f32).collect();
+            let guards: Vec<Guard> = padded
+                .iter()
+                .zip(&factors)
+                .map(|(plane, &inv_tolerance)| Guard {
+                    plane,
+                    inv_tolerance,
+                })
+                .collect();
+            let lent = Guards::new(&guards, w, h);
+            let given = Guards::of_planes(guide.iter().map(pad).collect(), factors.clone(), w, h);
+            let bits =
+                |g: &Guards| -> Vec<u32> { g.planes.data.iter().map(|v| v.to_bits()).collect() };
+            assert_eq!(bits(&given), bits(&lent), "{w}×{h}, {n} planes");
+            assert_eq!(given.inv_tolerance, lent.inv_tolerance);
+            assert_eq!(given.planes.stride, lent.planes.stride);
         }
     }
 
