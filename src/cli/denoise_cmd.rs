@@ -9,6 +9,7 @@ use super::batch::{self, Item};
 use super::exit::usage;
 use super::files::{check_format, FileId};
 use super::json::json_str;
+use super::passes::read_frame;
 use super::resources::build_pool;
 use crate::io::{self, Format};
 use crate::method::Method;
@@ -473,32 +474,23 @@ fn load(
     args: &DenoiseArgs,
     limits: &io::Limits,
 ) -> anyhow::Result<Loaded> {
-    let input = &item.input;
     let spec = if uses_passes(method) {
-        args.passes.spec(item, args.temporal > 0)?
+        Some(args.passes.spec(item, args.temporal > 0)?)
     } else {
-        io::PassSpec::NONE
+        None
     };
     // the channels the filter does not change are held as the file's compressed blocks,
     // which they go back from, and only the beauty's and the passes' are decoded
-    let mut decoded = io::read_for(input, limits, args.passes.layer.as_deref(), &spec)
-        .with_context(|| format!("can't read {}", input.display()))?;
+    let layer = args.passes.layer.as_deref();
+    let (decoded, passes) = read_frame(&item.input, limits, layer, spec.as_ref())?;
     let mut notes = Vec::new();
-    let passes = if uses_passes(method) {
-        io::read_passes(&decoded, &spec, limits)
-            .with_context(|| format!("can't read the render passes of {}", input.display()))?
-    } else {
-        let explicit = args.passes.explicit();
-        if !explicit.is_empty() {
-            notes.push(format!(
-                "the paper preset uses no render passes: {} ignored",
-                explicit.join(", ")
-            ));
-        }
-        io::Passes::default()
-    };
-    // the passes' samples as decoded, now copied into their planes
-    decoded.source.release();
+    let explicit = args.passes.explicit();
+    if spec.is_none() && !explicit.is_empty() {
+        notes.push(format!(
+            "the paper preset uses no render passes: {} ignored",
+            explicit.join(", ")
+        ));
+    }
     notes.extend(passes.notes.iter().cloned());
     // depth is read to be reported (`--json`); no filter reads its plane
     let mut passes = passes;

@@ -6,6 +6,7 @@ use super::batch::Item;
 use super::exit::usage;
 use super::files::check_format;
 use super::json::json_str;
+use super::passes::read_frame;
 use super::resources::build_pool;
 use crate::eval::figures::{psnr_chart, render_montage, Montage, Series};
 use crate::eval::{all_methods, compare_guided, spp_of, Cell};
@@ -123,19 +124,12 @@ pub(super) fn run(args: &EvalArgs) -> anyhow::Result<ExitCode> {
             .iter()
             .any(|m| matches!(m, Method::Awam(p) if p.preset == crate::Preset::Default));
         let spec = if guided {
-            args.passes.spec(&item, false)?
+            Some(args.passes.spec(&item, false)?)
         } else {
-            io::PassSpec::NONE
+            None
         };
         // only the beauty and the passes are decoded (no file is written)
-        let decoded = io::read_for(input, &limits, layer, &spec)
-            .with_context(|| format!("can't read {}", input.display()))?;
-        let passes = if guided {
-            io::read_passes(&decoded, &spec, &limits)
-                .with_context(|| format!("can't read the render passes of {}", input.display()))?
-        } else {
-            io::Passes::default()
-        };
+        let (decoded, passes) = read_frame(input, &limits, layer, spec.as_ref())?;
         let cells = compare_guided(&decoded, &passes.guides, &reference, &methods, args.tune)
             .with_context(|| format!("can't score {}", input.display()))?;
         rows.push(Row {

@@ -6,7 +6,30 @@ use super::args::{AuxArg, NormalRangeArg, PassArgs};
 use super::batch::{self, Item};
 use super::exit::usage;
 use super::json::json_str;
-use crate::io::{NormalRange, PassKind, PassSource, PassSpec, PassUse};
+use crate::io::{self, NormalRange, PassKind, PassSource, PassSpec, PassUse};
+use anyhow::Context;
+use std::path::Path;
+
+/// Reads `input` (its `layer`, if given) for filtering: its beauty and, with a `spec`, its
+/// render passes; without one, none. Only those are decoded: the other channels are held
+/// as the file's compressed blocks ([`io::read_for`]), and the passes' samples as decoded
+/// go once they are copied into their planes.
+pub(crate) fn read_frame(
+    input: &Path,
+    limits: &io::Limits,
+    layer: Option<&str>,
+    spec: Option<&PassSpec>,
+) -> anyhow::Result<(io::Decoded, io::Passes)> {
+    let mut decoded = io::read_for(input, limits, layer, spec.unwrap_or(&PassSpec::NONE))
+        .with_context(|| format!("can't read {}", input.display()))?;
+    let passes = match spec {
+        Some(spec) => io::read_passes(&decoded, spec, limits)
+            .with_context(|| format!("can't read the render passes of {}", input.display()))?,
+        None => io::Passes::default(),
+    };
+    decoded.source.release();
+    Ok((decoded, passes))
+}
 
 /// Whether a SOURCE names a file (a path, a template or an image name) rather than a
 /// channel group.

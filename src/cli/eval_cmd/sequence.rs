@@ -5,6 +5,7 @@ use super::super::args::EvalArgs;
 use super::super::batch::{self, Item};
 use super::super::exit::usage;
 use super::super::json::json_str;
+use super::super::passes::read_frame;
 use super::super::resources::build_pool;
 use super::json_num;
 use crate::eval::metrics::{flicker, judged, score, Storage};
@@ -73,14 +74,9 @@ pub(super) fn run(args: &EvalArgs, n: usize) -> anyhow::Result<ExitCode> {
     let mut read = Vec::new();
     for item in items {
         let input = &item.input;
-        // only the beauty and the passes are decoded (no file is written), and their
-        // samples let go once the passes are read
+        // only the beauty and the passes are decoded (no file is written)
         let spec = args.passes.spec(&item, true)?;
-        let mut decoded = io::read_for(input, &limits, layer, &spec)
-            .with_context(|| format!("can't read {}", input.display()))?;
-        let passes = io::read_passes(&decoded, &spec, &limits)
-            .with_context(|| format!("can't read the render passes of {}", input.display()))?;
-        decoded.source.release();
+        let (decoded, passes) = read_frame(input, &limits, layer, Some(&spec))?;
         let ref_path = batch::pass_file_for(&item, reference, "--reference")
             .map_err(|e| usage(e.to_string()))?;
         let reference = io::read_for(&ref_path, &limits, layer, &io::PassSpec::NONE)
