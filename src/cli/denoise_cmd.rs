@@ -243,7 +243,7 @@ fn finished(job: &Job, limits: &io::Limits, layer: Option<&str>) -> bool {
 /// the estimate is the largest of reading, filtering and writing: on a 4096x4096 float RGB
 /// frame (beauty 0.20 GB) AWAM-MC holds at most about three planes a channel at any moment
 /// (docs/algorithm.md 3.7; a fourth covers their borders and a band's halo), peaking at
-/// 0.62 GB (default preset) and 0.53 GB (paper) against estimates of 0.87 and 1.07 GB (the
+/// 0.58 GB (default preset) and 0.53 GB (paper) against estimates of 0.87 and 1.07 GB (the
 /// default preset's without the input's colour planes, [`frame_need`]). The baselines hold
 /// up to four (the 0-255 values they filter, a bordered copy, the output's rows and
 /// planes), and a fifth covers the bordered copy's margin at large radii and the
@@ -267,7 +267,7 @@ fn uses_passes(method: &Method) -> bool {
 /// docs/algorithm.md 4.4) frees the feature planes and the working values for its own
 /// bordered copies of them, so it holds no more. Depth is read only to be reported, and
 /// its plane let go on reading. Measured (2026-12-25), the whole-frame estimate with
-/// passes is 1.2–1.45 times the peak RSS (room renders from 960×540 to 3840×2880, and
+/// passes is 1.35–1.65 times the peak RSS (room renders from 960×540 to 3840×2880, and
 /// `--temporal 2` at 1920×1080).
 const PASS_PLANES: u64 = 9;
 /// Float planes a motion pass takes (read with --temporal only): 4 as read, and 2 of the
