@@ -27,8 +27,8 @@ pub(crate) fn inverse_noise_sigma(
     let nc = z.len() as f32;
     // each row's energy is only read by its own row's means along the row: it is made
     // row by row into scratch, and only those means make a plane
-    let mut tmp = vec![0f32; width * height];
-    tmp.par_chunks_mut(width).enumerate().for_each_init(
+    let mut row_means = vec![0f32; width * height];
+    row_means.par_chunks_mut(width).enumerate().for_each_init(
         || {
             let rows = vec![0f32; 3 * (width + 2)];
             (vec![0f32; 4 * width], rows, vec![0f32; width])
@@ -71,7 +71,7 @@ pub(crate) fn inverse_noise_sigma(
     // the 7×7 mean's second half, down the columns
     let mut inv = vec![0f32; width * height];
     box_columns(
-        &tmp,
+        &row_means,
         width,
         height,
         NOISE_RADIUS,

@@ -127,9 +127,7 @@ impl Guards {
             inv_tolerance: guards.iter().map(|g| g.inv_tolerance).collect(),
         }
     }
-}
 
-impl Guards {
     /// [`Guards::new`] of feature planes it is given (`width × height` interiors), with
     /// each guard's factor: each plane goes once it is copied, before the next is, so the
     /// copy's pages come in as the planes' go.
