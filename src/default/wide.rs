@@ -115,17 +115,8 @@ pub(crate) struct Guards {
 impl Guards {
     /// The copy of `guards`, planes `width × height` (their interiors).
     pub(crate) fn new(guards: &[Guard], width: usize, height: usize) -> Guards {
-        let guard_rows: Vec<Vec<&[f32]>> = guards.iter().map(|g| g.plane.rows()).collect();
-        let planes = if width == 0 || height == 0 {
-            // nothing to filter ([`guarded_on`] returns at once)
-            Extended::zeros(guards.len(), width, 0)
-        } else {
-            Extended::new(&guard_rows, width, height)
-        };
-        Guards {
-            planes,
-            inv_tolerance: guards.iter().map(|g| g.inv_tolerance).collect(),
-        }
+        let inv_tolerance = guards.iter().map(|g| g.inv_tolerance).collect();
+        Guards::copied(guards.iter().map(|g| g.plane), inv_tolerance, width, height)
     }
 
     /// [`Guards::new`] of feature planes it is given (`width × height` interiors), with
@@ -137,19 +128,35 @@ impl Guards {
         width: usize,
         height: usize,
     ) -> Guards {
+        Guards::copied(planes.into_iter(), inv_tolerance, width, height)
+    }
+
+    /// The bordered copy of `planes`, one plane at a time (an owned plane goes once
+    /// copied), with their factors.
+    fn copied<P: std::borrow::Borrow<Padded>>(
+        planes: impl ExactSizeIterator<Item = P>,
+        inv_tolerance: Vec<f32>,
+        width: usize,
+        height: usize,
+    ) -> Guards {
         debug_assert_eq!(planes.len(), inv_tolerance.len());
         if width == 0 || height == 0 {
+            // nothing to filter ([`guarded_on`] returns at once)
             let planes = Extended::zeros(planes.len(), width, 0);
             return Guards {
                 planes,
                 inv_tolerance,
             };
         }
-        let mut e = Extended::zeros(planes.len(), width, height);
-        for (k, plane) in planes.into_iter().enumerate() {
-            e.copy_plane(k, &plane.rows(), width, height);
+        let n = planes.len();
+        let mut e = Extended::zeros(n, width, height);
+        for (k, plane) in planes.enumerate() {
+            e.copy_plane(k, &plane.borrow().rows(), width, height);
         }
-        e.repeat_end_rows(height);
+        // (no guards: no rows to repeat)
+        if n > 0 {
+            e.repeat_end_rows(height);
+        }
         Guards {
             planes: e,
             inv_tolerance,
@@ -553,8 +560,9 @@ mod tests {
         }
     }
 
-    /// Guards made of planes given to them, each let go as it is copied, are the copy
-    /// made of the same planes lent, bit for bit, borders and all.
+    /// Guards made of planes given to them, each let go as it is copied, and of the same
+    /// planes lent are the one-pass copy the wide pass makes of its values, bit for bit,
+    /// borders and all.
     #[test]
     fn guards_of_given_planes_are_the_lent_planes_copy() {
         for (w, h, n) in [(40, 37, 6), (5, 70, 3), (1, 9, 2), (9, 1, 6)] {
@@ -571,10 +579,15 @@ mod tests {
                 })
                 .collect();
             let lent = Guards::new(&guards, w, h);
+            // both as the one-pass copy the wide pass makes of its values
+            let rows: Vec<Vec<&[f32]>> = padded.iter().map(|p| p.rows()).collect();
+            let whole = Extended::new(&rows, w, h);
             let given = Guards::of_planes(guide.iter().map(pad).collect(), factors.clone(), w, h);
             let bits =
                 |g: &Guards| -> Vec<u32> { g.planes.data.iter().map(|v| v.to_bits()).collect() };
-            assert_eq!(bits(&given), bits(&lent), "{w}×{h}, {n} planes");
+            let want: Vec<u32> = whole.data.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(bits(&given), want, "{w}×{h}, {n} planes, given");
+            assert_eq!(bits(&lent), want, "{w}×{h}, {n} planes, lent");
             assert_eq!(given.inv_tolerance, lent.inv_tolerance);
             assert_eq!(given.planes.stride, lent.planes.stride);
         }

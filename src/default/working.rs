@@ -58,7 +58,7 @@ impl Linear {
     /// take from memory kept for the next, larger request (its threshold for mapping a
     /// request from the system rises with each mapped block freed), so the process peaked
     /// higher (93 against 84 MB at 1920×1080).
-    pub(crate) fn enter_into(self, mut planes: Vec<Vec<f32>>) -> (Working, Entered) {
+    pub(crate) fn enter_into(self, planes: Vec<Vec<f32>>) -> (Working, Entered) {
         let Linear {
             space,
             planes: mut lin,
@@ -68,10 +68,9 @@ impl Linear {
         let w = lin.first().map_or(0, |p| p.width);
         let n = lin.first().map_or(0, |p| p.width * p.height);
         let mut z: Vec<Vec<f32>> = Vec::with_capacity(lin.len());
-        planes.truncate(lin.len());
-        planes.reverse();
+        let mut given = planes.into_iter();
         for plane in lin.iter_mut() {
-            let mut zp = planes.pop().unwrap_or_default();
+            let mut zp = given.next().unwrap_or_default();
             zp.clear();
             zp.resize(n, 0.0);
             plane
